@@ -1,0 +1,137 @@
+/* Fixed-step integrators on linear chains with exact solutions. */
+#include <math.h>
+#include "sim.h"
+#include "unity.h"
+
+void setUp(void) {}
+void tearDown(void) {}
+
+/* One inertia on a spring to a fixed driver (speed drive at 0 rad/s):
+ * phi'' = -(k/J) phi, phi(0) = phi0, w(0) = 0, w = -phi'. */
+static void oscillator(ss_model *m, uint8_t integrator, float h)
+{
+    ss_chain_params c;
+    ss_sim_settings s;
+    ss_fault f;
+    uint8_t j;
+    for (j = 0; j < SS_MAX_DOF; j++)
+        c.J[j] = c.k[j] = c.c[j] = c.b[j] = c.tc[j] = 0;
+    c.n = 1;
+    c.drive = SS_DRIVE_SPEED;
+    c.J[0] = 1.0f;
+    c.k[0] = 100.0f; /* omega = 10 rad/s */
+    c.r_eff = 0.1f;
+    c.normal_max = 0;
+    c.w_max = 100;
+    ss_fric_defaults(&c.fric, SS_FRIC_COULOMB);
+    ss_sim_defaults(&s);
+    s.h = h;
+    s.integrator = integrator;
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(m, &c, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0, 0, &f));
+    m->x[SS_X_PHI(m, 0)] = 0.1f;
+}
+
+/* Global error at t = 1 s against phi = 0.1 cos(10 t), w = sin(10 t). */
+static double global_error(uint8_t integrator, float h)
+{
+    ss_model m;
+    uint32_t n = (uint32_t)(1.0f / h + 0.5f);
+    double ephi, ew;
+    oscillator(&m, integrator, h);
+    ss_model_run(&m, n);
+    ephi = m.x[SS_X_PHI(&m, 0)] - 0.1 * cos(10.0);
+    ew = (m.x[SS_X_W(&m, 0)] - sin(10.0)) / 10.0;
+    return sqrt(ephi * ephi + ew * ew);
+}
+
+static double order(uint8_t integrator, float h)
+{
+    return log(global_error(integrator, h) / global_error(integrator, h / 2)) / log(2.0);
+}
+
+static void test_rk4_global_error_is_fourth_order(void)
+{
+    /* steps large enough that float round-off stays far below the error */
+    double p = order(SS_INT_RK4, 0.04f);
+    TEST_ASSERT_DOUBLE_WITHIN(0.3, 4.0, p);
+}
+
+static void test_symplectic_euler_global_error_is_first_order(void)
+{
+    double p = order(SS_INT_EULER, 0.004f);
+    TEST_ASSERT_DOUBLE_WITHIN(0.15, 1.0, p);
+}
+
+/* Two free inertias on one spring, undamped and frictionless. */
+static void test_symplectic_euler_energy_stays_bounded_over_1e5_steps(void)
+{
+    ss_chain_params c;
+    ss_sim_settings s;
+    ss_model m;
+    ss_fault f;
+    uint8_t j;
+    uint32_t i;
+    float e0, dev_max = 0, first = 0, last = 0;
+    for (j = 0; j < SS_MAX_DOF; j++)
+        c.J[j] = c.k[j] = c.c[j] = c.b[j] = c.tc[j] = 0;
+    c.n = 2;
+    c.drive = SS_DRIVE_TORQUE;
+    c.J[0] = 1.0f;
+    c.J[1] = 0.5f;
+    c.k[1] = 50.0f;
+    c.r_eff = 0.1f;
+    c.normal_max = 0;
+    c.w_max = 100;
+    ss_fric_defaults(&c.fric, SS_FRIC_COULOMB);
+    ss_sim_defaults(&s);
+    s.h = 0.01f; /* h * omega_max = 0.12 */
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(&m, &c, &s, &f));
+    m.x[SS_X_PHI(&m, 1)] = 0.2f;
+    m.x[SS_X_W(&m, 0)] = 0.3f;
+    e0 = ss_model_energy(&m);
+    for (i = 0; i < 100000UL; i++) {
+        float dev;
+        ss_model_step(&m);
+        dev = ss_model_energy(&m) / e0 - 1.0f;
+        if (fabsf(dev) > dev_max)
+            dev_max = fabsf(dev);
+        if (i < 1000)
+            first += dev;
+        if (i >= 99000UL)
+            last += dev;
+    }
+    /* bounded oscillation of order h * omega, and no secular drift */
+    TEST_ASSERT_TRUE(dev_max < 0.1f);
+    TEST_ASSERT_FLOAT_WITHIN(2e-3f, first / 1000.0f, last / 1000.0f);
+}
+
+static void test_rk4_and_euler_agree_on_a_damped_free_chain(void)
+{
+    /* both converge to the same answer: the rig, damped, motor unpowered */
+    ss_rig_params p;
+    ss_sim_settings s;
+    ss_model a, b;
+    ss_fault f;
+    ss_rig_defaults(&p);
+    ss_sim_defaults(&s);
+    s.h = 2e-4f;
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(&a, &p, &s, &f));
+    s.integrator = SS_INT_RK4;
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(&b, &p, &s, &f));
+    a.x[SS_X_W(&a, 2)] = b.x[SS_X_W(&b, 2)] = 1.0f;
+    ss_model_run(&a, 2500);
+    ss_model_run(&b, 2500);
+    TEST_ASSERT_FLOAT_WITHIN(0.01f, b.x[SS_X_W(&b, 0)], a.x[SS_X_W(&a, 0)]);
+    TEST_ASSERT_FLOAT_WITHIN(0.01f, b.x[SS_X_W(&b, 2)], a.x[SS_X_W(&a, 2)]);
+}
+
+int main(void)
+{
+    UNITY_BEGIN();
+    RUN_TEST(test_rk4_global_error_is_fourth_order);
+    RUN_TEST(test_symplectic_euler_global_error_is_first_order);
+    RUN_TEST(test_symplectic_euler_energy_stays_bounded_over_1e5_steps);
+    RUN_TEST(test_rk4_and_euler_agree_on_a_damped_free_chain);
+    return UNITY_END();
+}

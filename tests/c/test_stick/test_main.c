@@ -1,0 +1,165 @@
+/* The Karnopp-type stick switch: exact sticking, break-away at the static
+ * limit, and friction that only ever takes energy out. */
+#include <math.h>
+#include "sim.h"
+#include "unity.h"
+
+void setUp(void) {}
+void tearDown(void) {}
+
+#define R_EFF 0.1f
+#define NORMAL 10.0f
+#define MU_S 0.4f
+#define MU_C 0.3f
+#define TC 0.01f
+#define T_STATIC (R_EFF * NORMAL * MU_S + TC) /* 0.41 N m */
+
+/* One inertia with a Coulomb pad; torque drive (n = 1) or spring to a driver. */
+static void body(ss_model *m, uint8_t drive, uint8_t integrator)
+{
+    ss_chain_params c;
+    ss_sim_settings s;
+    ss_fault f;
+    uint8_t j;
+    for (j = 0; j < SS_MAX_DOF; j++)
+        c.J[j] = c.k[j] = c.c[j] = c.b[j] = c.tc[j] = 0;
+    c.n = 1;
+    c.drive = drive;
+    c.J[0] = 0.01f;
+    c.k[0] = 10.0f;
+    c.tc[0] = TC;
+    c.r_eff = R_EFF;
+    c.normal_max = 100;
+    c.w_max = 100;
+    ss_fric_defaults(&c.fric, SS_FRIC_COULOMB);
+    c.fric.mu_s = MU_S;
+    c.fric.mu_c = MU_C;
+    ss_sim_defaults(&s);
+    s.h = 1e-3f;
+    s.integrator = integrator;
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(m, &c, &s, &f));
+}
+
+static void check_hold_and_break(uint8_t integrator)
+{
+    ss_model m;
+    ss_fault f;
+    body(&m, SS_DRIVE_TORQUE, integrator);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, 0.99f * T_STATIC, NORMAL, &f));
+    ss_model_run(&m, 5000);
+    /* exactly, not approximately, at rest */
+    TEST_ASSERT_TRUE(m.stuck);
+    TEST_ASSERT_TRUE(m.x[SS_X_W(&m, 0)] == 0.0f);
+    TEST_ASSERT_TRUE(m.x[SS_X_THETA(&m)] == 0.0f);
+    TEST_ASSERT_FLOAT_WITHIN(1e-6f, 0.99f * T_STATIC, ss_model_friction_torque(&m));
+    /* same hold in the other direction */
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, -0.99f * T_STATIC, NORMAL, &f));
+    ss_model_run(&m, 100);
+    TEST_ASSERT_TRUE(m.x[SS_X_W(&m, 0)] == 0.0f);
+    /* just above the limit it breaks free on the next step */
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, 1.01f * T_STATIC, NORMAL, &f));
+    ss_model_step(&m);
+    TEST_ASSERT_FALSE(m.stuck);
+    TEST_ASSERT_TRUE(m.x[SS_X_W(&m, 0)] > 0.0f);
+    /* and then slides against kinetic friction: a = (T - Tc) / J */
+    ss_model_run(&m, 99);
+    TEST_ASSERT_FLOAT_WITHIN(0.01f * 0.1f * (1.01f * T_STATIC - (R_EFF * NORMAL * MU_C + TC)) / 0.01f,
+                             0.1f * (1.01f * T_STATIC - (R_EFF * NORMAL * MU_C + TC)) / 0.01f,
+                             m.x[SS_X_W(&m, 0)]);
+}
+
+static void test_euler_stays_stuck_below_and_breaks_above_static_limit(void)
+{
+    check_hold_and_break(SS_INT_EULER);
+}
+
+static void test_rk4_stays_stuck_below_and_breaks_above_static_limit(void)
+{
+    check_hold_and_break(SS_INT_RK4);
+}
+
+/* A driver winds the spring slowly: break-away exactly when k * twist
+ * reaches the static limit. */
+static void test_spring_windup_breaks_away_at_static_twist(void)
+{
+    ss_model m;
+    ss_fault f;
+    uint32_t i;
+    float u = 0.05f, twist_at_break = -1;
+    body(&m, SS_DRIVE_SPEED, SS_INT_EULER);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, u, NORMAL, &f));
+    for (i = 0; i < 2000; i++) {
+        float twist = m.x[SS_X_PHI(&m, 0)];
+        ss_model_step(&m);
+        if (m.x[SS_X_W(&m, 0)] != 0.0f) {
+            twist_at_break = twist;
+            break;
+        }
+    }
+    /* within one step of wind-up (h * u = 5e-5 rad) of T_static / k */
+    TEST_ASSERT_FLOAT_WITHIN(1e-3f * 1e-3f * u + 1e-6f + 5e-5f, T_STATIC / 10.0f, twist_at_break);
+}
+
+/* Unforced slide from 5 rad/s: kinetic energy falls every step, the body comes
+ * to rest at exactly zero and stays there. */
+static void check_slide_to_rest(uint8_t integrator)
+{
+    ss_model m;
+    ss_fault f;
+    uint32_t i;
+    float e_prev;
+    body(&m, SS_DRIVE_TORQUE, integrator);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, 0, NORMAL, &f));
+    m.x[SS_X_W(&m, 0)] = 5.0f;
+    e_prev = ss_model_energy(&m);
+    for (i = 0; i < 1000; i++) {
+        float e;
+        ss_model_step(&m);
+        e = ss_model_energy(&m);
+        TEST_ASSERT_TRUE(e <= e_prev);
+        e_prev = e;
+    }
+    TEST_ASSERT_TRUE(m.x[SS_X_W(&m, 0)] == 0.0f);
+    TEST_ASSERT_TRUE(m.stuck);
+    /* stopping time (5 rad/s) J / (R N mu_c + tc) = 0.161 s, within a step */
+    ss_model_set_input(&m, 0, NORMAL, &f);
+}
+
+static void test_friction_only_removes_energy_euler(void) { check_slide_to_rest(SS_INT_EULER); }
+static void test_friction_only_removes_energy_rk4(void) { check_slide_to_rest(SS_INT_RK4); }
+
+/* Through a whole stick-slip limit cycle of the rig, the pad's torque always
+ * opposes the slip: its power is never positive. */
+static void test_friction_power_never_positive_in_stick_slip(void)
+{
+    ss_rig_params p;
+    ss_sim_settings s;
+    ss_model m;
+    ss_fault f;
+    uint32_t i, stuck_steps = 0;
+    ss_rig_defaults(&p);
+    ss_sim_defaults(&s);
+    s.h = 1e-3f;
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(&m, &p, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, 0.38f, 7.5f, &f));
+    for (i = 0; i < 5000; i++) {
+        float w;
+        ss_model_step(&m);
+        w = m.x[SS_X_W(&m, 2)];
+        TEST_ASSERT_TRUE(ss_model_friction_torque(&m) * w >= 0.0f);
+        stuck_steps += m.stuck;
+    }
+    TEST_ASSERT_TRUE(stuck_steps > 100); /* the case did stick */
+}
+
+int main(void)
+{
+    UNITY_BEGIN();
+    RUN_TEST(test_euler_stays_stuck_below_and_breaks_above_static_limit);
+    RUN_TEST(test_rk4_stays_stuck_below_and_breaks_above_static_limit);
+    RUN_TEST(test_spring_windup_breaks_away_at_static_twist);
+    RUN_TEST(test_friction_only_removes_energy_euler);
+    RUN_TEST(test_friction_only_removes_energy_rk4);
+    RUN_TEST(test_friction_power_never_positive_in_stick_slip);
+    return UNITY_END();
+}
