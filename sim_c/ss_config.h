@@ -27,12 +27,13 @@ typedef float ss_real;
 #endif
 #endif
 
-/* Points of the tabulated Stribeck curve (intervals = SS_FRIC_TABLE_N) and the
- * speed range it covers in units of the Stribeck speed. Beyond the range the
- * curve is flat at the exact value of its end point. Linear interpolation error
- * is below dx^2/8 * max|f''| = 0.3 % of (mu_s - mu_c) for the exponential law. */
+/* Intervals of the tabulated Stribeck curve and the speed range it covers in
+ * units of the Stribeck speed. Beyond the range the curve is flat at the exact
+ * value of its end point. The chord error is below dx^2/8 * max|f''|
+ * (dx = SPAN/N in units of w_s): 0.8 % of (mu_s - mu_c) for the exponential
+ * law, 1.6 % for the Gaussian. */
 #ifndef SS_FRIC_TABLE_N
-#define SS_FRIC_TABLE_N 48
+#define SS_FRIC_TABLE_N 32
 #endif
 #define SS_FRIC_TABLE_SPAN 8
 

@@ -77,13 +77,21 @@ int ss_fric_init(ss_fric *f, const ss_fric_params *p, ss_fault *fault)
         f->mu_end = p->pw_mu[p->n_points - 1];
         break;
     default: /* Stribeck, LuGre: tabulate the curve once */
+        /* interval i of x = w * inv_dw is the chord a[i] + b[i] x of the curve,
+         * so that a look-up costs one conversion, one multiply and one add */
         f->w_end = SS_FRIC_TABLE_SPAN * p->w_s;
         f->inv_dw = SS_FRIC_TABLE_N / f->w_end;
-        for (i = 0; i <= SS_FRIC_TABLE_N; i++)
-            f->table[i] = stribeck_formula(p, (ss_real)i / f->inv_dw);
+        {
+            ss_real lo = p->mu_s, hi;
+            for (i = 0; i < SS_FRIC_TABLE_N; i++) {
+                hi = stribeck_formula(p, (ss_real)(i + 1) / f->inv_dw);
+                f->tab_b[i] = hi - lo;
+                f->tab_a[i] = lo - (ss_real)i * f->tab_b[i];
+                lo = hi;
+            }
+            f->mu_end = lo;
+        }
         f->mu_static = p->mu_s;
-        f->table[0] = p->mu_s;
-        f->mu_end = f->table[SS_FRIC_TABLE_N];
         break;
     }
     return SS_OK;
@@ -111,7 +119,7 @@ ss_real ss_fric_curve(const ss_fric *f, ss_real w_abs)
             return f->mu_end;
         x = w_abs * f->inv_dw;
         i = (uint8_t)x; /* x < SS_FRIC_TABLE_N here */
-        return f->table[i] + (x - (ss_real)i) * (f->table[i + 1] - f->table[i]);
+        return f->tab_a[i] + f->tab_b[i] * x;
     }
     }
 }

@@ -45,7 +45,8 @@ typedef struct {
     ss_real w_end;     /* table or piecewise: curve is flat beyond this speed */
     ss_real mu_end;
     ss_real sigma0, sigma1;
-    ss_real table[SS_FRIC_TABLE_N + 1]; /* Stribeck/LuGre: curve at i/inv_dw */
+    ss_real tab_a[SS_FRIC_TABLE_N]; /* Stribeck/LuGre: mu = tab_a[i] + tab_b[i] * w * inv_dw */
+    ss_real tab_b[SS_FRIC_TABLE_N]; /* on interval i = floor(w * inv_dw) */
     ss_real pw_w[SS_PWL_MAX];
     ss_real pw_mu[SS_PWL_MAX];
     ss_real pw_slope[SS_PWL_MAX];

@@ -228,11 +228,13 @@ int ss_model_init(ss_model *m, const ss_chain_params *p, const ss_sim_settings *
         m->b[j] = used ? p->b[j] : 0;
         m->tc[j] = used ? p->tc[j] : 0;
         m->tc_slope[j] = m->tc[j] / s->w_eps;
+        m->tc_on[j] = (m->tc[j] != 0);
     }
     m->motor_R = p->motor_R;
     m->motor_Ke = p->motor_Ke;
     m->motor_Kt = p->motor_Kt;
     m->inv_L = (p->drive == SS_DRIVE_DCMOTOR) ? 1 / p->motor_L : 0;
+    m->v_in = 0;
     m->v_supply = p->v_supply;
     m->pi_kp = p->pi_kp;
     m->pi_ki = p->pi_ki;
@@ -245,11 +247,25 @@ int ss_model_init(ss_model *m, const ss_chain_params *p, const ss_sim_settings *
     m->rN = 0;
     for (j = 0; j < SS_LIMIT_NX; j++)
         m->x[j] = 0;
+    ss_model_force_step(m, s->h);
     m->turns = 0;
     m->stuck = 0;
     m->slip_dir = 0;
     m->steps = 0;
     return SS_OK;
+}
+
+void ss_model_force_step(ss_model *m, ss_real h)
+{
+    uint8_t j;
+    m->h = h;
+    for (j = 0; j < SS_MAX_DOF; j++) {
+        m->hJ[j] = h * m->inv_J[j];
+        m->decay[j] = 1 - m->hJ[j] * m->b[j];
+    }
+    /* implicit current step: i' = (i + h/L (v - Ke w)) / (1 + h R / L) */
+    m->cur_a = 1 / (1 + h * m->inv_L * m->motor_R);
+    m->cur_b = h * m->inv_L * m->cur_a;
 }
 
 int ss_model_set_input(ss_model *m, ss_real u, ss_real normal, ss_fault *fault)
@@ -262,6 +278,7 @@ int ss_model_set_input(ss_model *m, ss_real u, ss_real normal, ss_fault *fault)
         SS_CHECK(fault, u, -m->w_max, m->w_max, SS_E_INPUT, SS_F_INPUT_U, 0);
     SS_CHECK(fault, normal, 0, m->normal_max, SS_E_INPUT, SS_F_INPUT_NORMAL, 0);
     m->u = u;
+    m->v_in = u * m->v_supply;
     m->normal = normal;
     m->rN = m->r_eff * normal;
     return SS_OK;
@@ -348,7 +365,9 @@ static ss_real friction_element(const ss_model *m, const ss_real *x, int8_t dir,
         return t_ext; /* the reaction that holds it */
     {
         ss_real kin = m->rN * ss_fric_curve(&m->fric, SS_FABS(w)) + m->tc[j];
-        return ((dir > 0) ? kin : -kin) + m->rN * m->fric.mu_v * w;
+        if (dir < 0)
+            kin = -kin;
+        return m->fric.mu_v == 0 ? kin : kin + m->rN * m->fric.mu_v * w;
     }
 }
 
@@ -383,53 +402,58 @@ void ss_model_deriv(const ss_model *m, const ss_real *x, int8_t dir, ss_real *dx
         s_above = s_below;
     }
     dx[SS_X_I(m)] = (m->drive == SS_DRIVE_DCMOTOR)
-                        ? (m->u * m->v_supply - m->motor_R * x[SS_X_I(m)] - m->motor_Ke * w[0]) *
+                        ? (m->v_in - m->motor_R * x[SS_X_I(m)] - m->motor_Ke * w[0]) *
                               m->inv_L
                         : 0;
     dx[SS_X_INT(m)] = (m->drive == SS_DRIVE_PI) ? pi_integral_rate(m, x) : 0;
     dx[SS_X_THETA(m)] = w[last];
 }
 
-/* Semi-implicit Euler: speeds from the old twists, then the motor current and
- * the LuGre state implicitly in the new speeds, then twists from new speeds. */
+/* Semi-implicit (symplectic) Euler, positions first: twists from the old
+ * speeds, speeds from the new twists, then the motor current and the LuGre
+ * state implicitly in the new speeds. This is the board's hot path: each
+ * relative speed is formed once, bearing viscous loss is folded into the
+ * decay factor a_j = 1 - h b_j / J_j, and there are no divisions. */
 static void step_euler(ss_model *m)
 {
     uint8_t j, n = m->n, last = (uint8_t)(n - 1);
     ss_real *x = m->x, *w = x + n;
     ss_real h = m->h;
-    ss_real s_above = (m->drive == SS_DRIVE_SPEED) ? spring_torque(m, x, 0) : 0;
-    ss_real tdrive = drive_torque(m, x);
+    ss_real t_above = drive_torque(m, x);
+    x[SS_X_THETA(m)] += h * w[last];
+    if (m->drive == SS_DRIVE_SPEED) {
+        ss_real d = m->u - w[0];
+        x[0] += h * d;
+        t_above = m->k[0] * x[0] + m->c[0] * d;
+    }
     for (j = 0; j < n; j++) {
-        ss_real s_below = (j < last) ? spring_torque(m, x, (uint8_t)(j + 1)) : 0;
-        ss_real net = s_above - s_below - m->b[j] * w[j];
-        if (j == 0)
-            net += tdrive;
-        if (j < last || m->stick_mode != SS_STICK_SWITCH)
-            net -= bearing_coulomb(m, j, w[j]);
-        if (j == last) {
+        ss_real wj = w[j], net, t_below = 0;
+        if (j < last) {
+            ss_real d = wj - w[j + 1];
+            x[j + 1] += h * d;
+            t_below = m->k[j + 1] * x[j + 1] + m->c[j + 1] * d;
+        }
+        net = t_above - t_below;
+        if (j < last || m->stick_mode != SS_STICK_SWITCH) {
+            if (m->tc_on[j])
+                net -= bearing_coulomb(m, j, wj);
+        } else {
             ss_real dz;
+            /* at rest b w = 0, so net is the whole applied torque */
             net -= friction_element(m, x, m->slip_dir, net, &dz);
         }
-        w[j] += h * net * m->inv_J[j];
-        s_above = s_below;
+        w[j] = m->decay[j] * wj + m->hJ[j] * net;
+        t_above = t_below;
     }
-    if (m->drive == SS_DRIVE_DCMOTOR) {
-        ss_real a = h * m->inv_L;
-        x[SS_X_I(m)] = (x[SS_X_I(m)] + a * (m->u * m->v_supply - m->motor_Ke * w[0])) /
-                       (1 + a * m->motor_R);
-    } else if (m->drive == SS_DRIVE_PI) {
+    if (m->drive == SS_DRIVE_DCMOTOR)
+        x[SS_X_I(m)] = m->cur_a * x[SS_X_I(m)] + m->cur_b * (m->v_in - m->motor_Ke * w[0]);
+    else if (m->drive == SS_DRIVE_PI)
         x[SS_X_INT(m)] += h * pi_integral_rate(m, x);
-    }
     if (m->fric.law == SS_FRIC_LUGRE) {
         ss_real wl = w[last], wa = SS_FABS(wl);
         ss_real g = ss_fric_curve(&m->fric, wa);
         x[SS_X_Z(m)] = (x[SS_X_Z(m)] + h * wl) / (1 + h * m->fric.sigma0 * wa / g);
     }
-    if (m->drive == SS_DRIVE_SPEED)
-        x[0] += h * (m->u - w[0]);
-    for (j = 1; j < n; j++)
-        x[j] += h * (w[j - 1] - w[j]);
-    x[SS_X_THETA(m)] += h * w[last];
 }
 
 /* x + a * k into t over the first nx states */

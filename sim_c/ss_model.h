@@ -86,15 +86,20 @@ typedef struct {
     uint8_t n, drive, integrator, stick_mode;
     ss_real h;
     ss_real inv_J[SS_MAX_DOF];
+    ss_real hJ[SS_MAX_DOF];    /* h / J */
+    ss_real decay[SS_MAX_DOF]; /* 1 - h b / J */
     ss_real k[SS_MAX_DOF], c[SS_MAX_DOF], b[SS_MAX_DOF], tc[SS_MAX_DOF];
     ss_real tc_slope[SS_MAX_DOF]; /* tc / w_eps */
+    uint8_t tc_on[SS_MAX_DOF];    /* inertia j has a bearing Coulomb loss */
     ss_real w_eps, tanh_eps;
     ss_real motor_R, motor_Ke, motor_Kt, inv_L, v_supply;
+    ss_real cur_a, cur_b; /* implicit current step factors */
     ss_real pi_kp, pi_ki, pi_tmax;
     ss_real r_eff, normal_max, w_max;
     ss_fric fric;
     /* inputs */
     ss_real u;      /* drive input (see ss_drive_kind) */
+    ss_real v_in;   /* motor voltage, V (DC motor drive: u * v_supply) */
     ss_real normal; /* normal force / weight on bit, N */
     ss_real rN;     /* r_eff * normal, N m */
     /* state */
@@ -123,6 +128,10 @@ int ss_model_init(ss_model *m, const ss_chain_params *p, const ss_sim_settings *
 
 /* Largest stable step (s) for these parameters and that integrator. */
 ss_real ss_chain_max_stable_step(const ss_chain_params *p, const ss_sim_settings *s);
+
+/* Change the step without the stability check (for studies of the limit
+ * itself); ss_model_init is the checked way. */
+void ss_model_force_step(ss_model *m, ss_real h);
 
 /* Set the inputs: drive u and normal force (0..normal_max). Out of range:
  * error code, inputs unchanged. Duty is -1..1; speeds within +-w_max. */

@@ -79,7 +79,7 @@ static float growth(uint8_t integrator, float factor)
     {
         ss_chain_params c;
         ss_dsn_chain(&p, &c, &f);
-        m.h = factor * ss_chain_max_stable_step(&c, &s); /* bypass the check on purpose */
+        ss_model_force_step(&m, factor * ss_chain_max_stable_step(&c, &s)); /* past the check */
     }
     m.x[SS_X_PHI(&m, 3)] = 1e-3f;
     for (i = 0; i < 3000; i++) {
