@@ -118,7 +118,9 @@ ss_real ss_fric_curve(const ss_fric *f, ss_real w_abs)
         if (w_abs >= f->w_end)
             return f->mu_end;
         x = w_abs * f->inv_dw;
-        i = (uint8_t)x; /* x < SS_FRIC_TABLE_N here */
+        i = (uint8_t)x;
+        if (i >= SS_FRIC_TABLE_N) /* x rounds up to N just below w_end */
+            return f->mu_end;
         return f->tab_a[i] + f->tab_b[i] * x;
     }
     }

@@ -12,6 +12,7 @@ void ss_metrics_init(ss_metrics *m, ss_real stick_threshold)
     m->sum = 0;
     m->sum_c = 0;
     m->above = 0;
+    m->n_up = 0;
     m->n_cross = 0;
     m->first_cross = 0;
     m->last_cross = 0;
@@ -40,7 +41,9 @@ void ss_metrics_add(ss_metrics *m, ss_real w)
     if (w < mean - band) {
         m->above = 1;
     } else if (w > mean + band) {
-        if (m->above == 1) {
+        /* the first upward crossing is skipped: the running mean and the
+         * band are still settling during the first cycle */
+        if (m->above == 1 && m->n_up++ > 0) {
             if (m->n_cross == 0)
                 m->first_cross = m->n;
             m->last_cross = m->n;

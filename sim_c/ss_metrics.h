@@ -19,7 +19,8 @@ typedef struct {
     ss_real w_min, w_max;
     ss_real sum, sum_c;      /* Kahan-compensated sum of w */
     uint8_t above;           /* side of the mean band last seen: 0 none, 1 below, 2 above */
-    uint32_t n_cross;        /* upward crossings */
+    uint32_t n_up;           /* upward crossings seen */
+    uint32_t n_cross;        /* upward crossings used (all but the first) */
     uint32_t first_cross;    /* sample index of the first and the last upward crossing */
     uint32_t last_cross;
 } ss_metrics;

@@ -434,10 +434,10 @@ static void step_euler(ss_model *m)
             t_below = m->k[j + 1] * x[j + 1] + m->c[j + 1] * d;
         }
         net = t_above - t_below;
-        if (j < last || m->stick_mode != SS_STICK_SWITCH) {
-            if (m->tc_on[j])
-                net -= bearing_coulomb(m, j, wj);
-        } else {
+        /* the friction body's bearing Coulomb loss is part of its stick switch */
+        if ((j < last || m->stick_mode != SS_STICK_SWITCH) && m->tc_on[j])
+            net -= bearing_coulomb(m, j, wj);
+        if (j == last) {
             ss_real dz;
             /* at rest b w = 0, so net is the whole applied torque */
             net -= friction_element(m, x, m->slip_dir, net, &dz);

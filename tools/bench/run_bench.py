@@ -11,6 +11,7 @@ JSON by their own scripts: this one only replaces its "sim_c" key.
 from __future__ import annotations
 
 import argparse
+import configparser
 import json
 import platform
 import re
@@ -59,9 +60,16 @@ def native(double: bool) -> dict:
     return parse(run([str(exe)], 600))
 
 
+def avr_flags() -> list[str]:
+    """The AVR code-generation flags of platformio.ini's [avr] section."""
+    ini = configparser.ConfigParser(interpolation=None, inline_comment_prefixes=(";",))
+    ini.read(ROOT / "platformio.ini")
+    return ini["avr"]["build_flags"].split()
+
+
 def avr() -> tuple[dict, dict]:
     elf = BUILD / "avr_bench.elf"
-    run(["avr-gcc", "-mmcu=atmega328p", f"-DF_CPU={F_CPU}UL", "-Os", "-std=c99", "-Wall",
+    run(["avr-gcc", *avr_flags(), "-std=c99", "-Wall",
          "-Wextra", "-Werror", "-ffunction-sections", "-fdata-sections", "-Wl,--gc-sections",
          f"-I{ROOT/'sim_c'}", f"-I{ROOT/'tools/bench'}", str(ROOT / "tools/bench/avr_bench.c"),
          *SIM_C, "-lm", "-o", str(elf)], 120)

@@ -3,6 +3,9 @@
 #include "sim.h"
 #include "unity.h"
 
+/* One model for all tests: it takes ~800 bytes of the AVR's 2 KB of RAM. */
+static ss_model g_model;
+
 void setUp(void) {}
 void tearDown(void) {}
 
@@ -35,13 +38,13 @@ static void oscillator(ss_model *m, uint8_t integrator, float h)
 /* Global error at t = 1 s against phi = 0.1 cos(10 t), w = sin(10 t). */
 static double global_error(uint8_t integrator, float h)
 {
-    ss_model m;
+    ss_model *m = &g_model;
     uint32_t n = (uint32_t)(1.0f / h + 0.5f);
     double ephi, ew;
-    oscillator(&m, integrator, h);
-    ss_model_run(&m, n);
-    ephi = m.x[SS_X_PHI(&m, 0)] - 0.1 * cos(10.0);
-    ew = (m.x[SS_X_W(&m, 0)] - sin(10.0)) / 10.0;
+    oscillator(m, integrator, h);
+    ss_model_run(m, n);
+    ephi = m->x[SS_X_PHI(m, 0)] - 0.1 * cos(10.0);
+    ew = (m->x[SS_X_W(m, 0)] - sin(10.0)) / 10.0;
     return sqrt(ephi * ephi + ew * ew);
 }
 
@@ -68,7 +71,7 @@ static void test_symplectic_euler_energy_stays_bounded_over_1e5_steps(void)
 {
     ss_chain_params c;
     ss_sim_settings s;
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
     uint8_t j;
     uint32_t i;
@@ -86,14 +89,14 @@ static void test_symplectic_euler_energy_stays_bounded_over_1e5_steps(void)
     ss_fric_defaults(&c.fric, SS_FRIC_COULOMB);
     ss_sim_defaults(&s);
     s.h = 0.01f; /* h * omega_max = 0.12 */
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(&m, &c, &s, &f));
-    m.x[SS_X_PHI(&m, 1)] = 0.2f;
-    m.x[SS_X_W(&m, 0)] = 0.3f;
-    e0 = ss_model_energy(&m);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(m, &c, &s, &f));
+    m->x[SS_X_PHI(m, 1)] = 0.2f;
+    m->x[SS_X_W(m, 0)] = 0.3f;
+    e0 = ss_model_energy(m);
     for (i = 0; i < 100000UL; i++) {
         float dev;
-        ss_model_step(&m);
-        dev = ss_model_energy(&m) / e0 - 1.0f;
+        ss_model_step(m);
+        dev = ss_model_energy(m) / e0 - 1.0f;
         if (fabsf(dev) > dev_max)
             dev_max = fabsf(dev);
         if (i < 1000)
@@ -111,19 +114,23 @@ static void test_rk4_and_euler_agree_on_a_damped_free_chain(void)
     /* both converge to the same answer: the rig, damped, motor unpowered */
     ss_rig_params p;
     ss_sim_settings s;
-    ss_model a, b;
+    ss_model *m = &g_model;
     ss_fault f;
+    float w0_euler, w2_euler;
     ss_rig_defaults(&p);
     ss_sim_defaults(&s);
     s.h = 2e-4f;
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(&a, &p, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(m, &p, &s, &f));
+    m->x[SS_X_W(m, 2)] = 1.0f;
+    ss_model_run(m, 2500);
+    w0_euler = m->x[SS_X_W(m, 0)];
+    w2_euler = m->x[SS_X_W(m, 2)];
     s.integrator = SS_INT_RK4;
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(&b, &p, &s, &f));
-    a.x[SS_X_W(&a, 2)] = b.x[SS_X_W(&b, 2)] = 1.0f;
-    ss_model_run(&a, 2500);
-    ss_model_run(&b, 2500);
-    TEST_ASSERT_FLOAT_WITHIN(0.01f, b.x[SS_X_W(&b, 0)], a.x[SS_X_W(&a, 0)]);
-    TEST_ASSERT_FLOAT_WITHIN(0.01f, b.x[SS_X_W(&b, 2)], a.x[SS_X_W(&a, 2)]);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(m, &p, &s, &f));
+    m->x[SS_X_W(m, 2)] = 1.0f;
+    ss_model_run(m, 2500);
+    TEST_ASSERT_FLOAT_WITHIN(0.01f, m->x[SS_X_W(m, 0)], w0_euler);
+    TEST_ASSERT_FLOAT_WITHIN(0.01f, m->x[SS_X_W(m, 2)], w2_euler);
 }
 
 int main(void)

@@ -4,6 +4,9 @@
 #include "sim.h"
 #include "unity.h"
 
+/* One model for all tests: it takes ~800 bytes of the AVR's 2 KB of RAM. */
+static ss_model g_model;
+
 void setUp(void) {}
 void tearDown(void) {}
 
@@ -41,7 +44,7 @@ static void test_step_above_stable_limit_is_rejected(void)
     ss_rig_params p;
     ss_chain_params c;
     ss_sim_settings s;
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
     float h_max;
     ss_rig_defaults(&p);
@@ -50,13 +53,13 @@ static void test_step_above_stable_limit_is_rejected(void)
     TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_chain(&p, &c, &f));
     h_max = ss_chain_max_stable_step(&c, &s);
     s.h = 0.99f * h_max;
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(&m, &c, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(m, &c, &s, &f));
     s.h = 1.01f * h_max;
-    TEST_ASSERT_EQUAL_INT(SS_E_STEP, ss_model_init(&m, &c, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_E_STEP, ss_model_init(m, &c, &s, &f));
     TEST_ASSERT_EQUAL_INT(SS_F_SIM_H, f.field);
     TEST_ASSERT_FLOAT_WITHIN(1e-6f * h_max, h_max, f.hi);
     s.h = 0;
-    TEST_ASSERT_EQUAL_INT(SS_E_STEP, ss_model_init(&m, &c, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_E_STEP, ss_model_init(m, &c, &s, &f));
 }
 
 /* The reported limit is real: an undamped chain just below it stays bounded,
@@ -65,7 +68,7 @@ static float growth(uint8_t integrator, float factor)
 {
     ss_dsn_params p;
     ss_sim_settings s;
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
     uint32_t i;
     float peak = 0;
@@ -75,17 +78,17 @@ static float growth(uint8_t integrator, float factor)
     ss_sim_defaults(&s);
     s.integrator = integrator;
     s.h = 1e-4f;
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_dsn_model(&m, &p, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_dsn_model(m, &p, &s, &f));
     {
         ss_chain_params c;
         ss_dsn_chain(&p, &c, &f);
-        ss_model_force_step(&m, factor * ss_chain_max_stable_step(&c, &s)); /* past the check */
+        ss_model_force_step(m, factor * ss_chain_max_stable_step(&c, &s)); /* past the check */
     }
-    m.x[SS_X_PHI(&m, 3)] = 1e-3f;
+    m->x[SS_X_PHI(m, 3)] = 1e-3f;
     for (i = 0; i < 3000; i++) {
-        ss_model_step(&m);
-        if (fabsf((float)m.x[SS_X_PHI(&m, 3)]) > peak)
-            peak = fabsf((float)m.x[SS_X_PHI(&m, 3)]);
+        ss_model_step(m);
+        if (fabsf((float)m->x[SS_X_PHI(m, 3)]) > peak)
+            peak = fabsf((float)m->x[SS_X_PHI(m, 3)]);
     }
     return peak;
 }
@@ -101,20 +104,20 @@ static void test_bad_input_changes_nothing(void)
 {
     ss_rig_params p;
     ss_sim_settings s;
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
     ss_rig_defaults(&p);
     ss_sim_defaults(&s);
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(&m, &p, &s, &f));
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, 0.5f, 10.0f, &f));
-    TEST_ASSERT_EQUAL_INT(SS_E_INPUT, ss_model_set_input(&m, 1.5f, 5.0f, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(m, &p, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0.5f, 10.0f, &f));
+    TEST_ASSERT_EQUAL_INT(SS_E_INPUT, ss_model_set_input(m, 1.5f, 5.0f, &f));
     TEST_ASSERT_EQUAL_INT(SS_F_INPUT_U, f.field);
     TEST_ASSERT_FLOAT_WITHIN(0, 1.0f, f.hi);
-    TEST_ASSERT_EQUAL_INT(SS_E_INPUT, ss_model_set_input(&m, 0.2f, -1.0f, &f));
+    TEST_ASSERT_EQUAL_INT(SS_E_INPUT, ss_model_set_input(m, 0.2f, -1.0f, &f));
     TEST_ASSERT_EQUAL_INT(SS_F_INPUT_NORMAL, f.field);
     TEST_ASSERT_FLOAT_WITHIN(0, p.normal_max, f.hi);
-    TEST_ASSERT_FLOAT_WITHIN(0, 0.5f, m.u);
-    TEST_ASSERT_FLOAT_WITHIN(0, 10.0f, m.normal);
+    TEST_ASSERT_FLOAT_WITHIN(0, 0.5f, m->u);
+    TEST_ASSERT_FLOAT_WITHIN(0, 10.0f, m->normal);
 }
 
 static void test_other_sets_reject_their_bad_values(void)

@@ -4,6 +4,9 @@
 #include "sim.h"
 #include "unity.h"
 
+/* One model for all tests: it takes ~800 bytes of the AVR's 2 KB of RAM. */
+static ss_model g_model;
+
 void setUp(void) {}
 void tearDown(void) {}
 
@@ -42,30 +45,30 @@ static void body(ss_model *m, uint8_t drive, uint8_t integrator)
 
 static void check_hold_and_break(uint8_t integrator)
 {
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
-    body(&m, SS_DRIVE_TORQUE, integrator);
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, 0.99f * T_STATIC, NORMAL, &f));
-    ss_model_run(&m, 5000);
+    body(m, SS_DRIVE_TORQUE, integrator);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0.99f * T_STATIC, NORMAL, &f));
+    ss_model_run(m, 5000);
     /* exactly, not approximately, at rest */
-    TEST_ASSERT_TRUE(m.stuck);
-    TEST_ASSERT_TRUE(m.x[SS_X_W(&m, 0)] == 0.0f);
-    TEST_ASSERT_TRUE(m.x[SS_X_THETA(&m)] == 0.0f);
-    TEST_ASSERT_FLOAT_WITHIN(1e-6f, 0.99f * T_STATIC, ss_model_friction_torque(&m));
+    TEST_ASSERT_TRUE(m->stuck);
+    TEST_ASSERT_TRUE(m->x[SS_X_W(m, 0)] == 0.0f);
+    TEST_ASSERT_TRUE(m->x[SS_X_THETA(m)] == 0.0f);
+    TEST_ASSERT_FLOAT_WITHIN(1e-6f, 0.99f * T_STATIC, ss_model_friction_torque(m));
     /* same hold in the other direction */
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, -0.99f * T_STATIC, NORMAL, &f));
-    ss_model_run(&m, 100);
-    TEST_ASSERT_TRUE(m.x[SS_X_W(&m, 0)] == 0.0f);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, -0.99f * T_STATIC, NORMAL, &f));
+    ss_model_run(m, 100);
+    TEST_ASSERT_TRUE(m->x[SS_X_W(m, 0)] == 0.0f);
     /* just above the limit it breaks free on the next step */
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, 1.01f * T_STATIC, NORMAL, &f));
-    ss_model_step(&m);
-    TEST_ASSERT_FALSE(m.stuck);
-    TEST_ASSERT_TRUE(m.x[SS_X_W(&m, 0)] > 0.0f);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 1.01f * T_STATIC, NORMAL, &f));
+    ss_model_step(m);
+    TEST_ASSERT_FALSE(m->stuck);
+    TEST_ASSERT_TRUE(m->x[SS_X_W(m, 0)] > 0.0f);
     /* and then slides against kinetic friction: a = (T - Tc) / J */
-    ss_model_run(&m, 99);
+    ss_model_run(m, 99);
     TEST_ASSERT_FLOAT_WITHIN(0.01f * 0.1f * (1.01f * T_STATIC - (R_EFF * NORMAL * MU_C + TC)) / 0.01f,
                              0.1f * (1.01f * T_STATIC - (R_EFF * NORMAL * MU_C + TC)) / 0.01f,
-                             m.x[SS_X_W(&m, 0)]);
+                             m->x[SS_X_W(m, 0)]);
 }
 
 static void test_euler_stays_stuck_below_and_breaks_above_static_limit(void)
@@ -82,16 +85,16 @@ static void test_rk4_stays_stuck_below_and_breaks_above_static_limit(void)
  * reaches the static limit. */
 static void test_spring_windup_breaks_away_at_static_twist(void)
 {
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
     uint32_t i;
     float u = 0.05f, twist_at_break = -1;
-    body(&m, SS_DRIVE_SPEED, SS_INT_EULER);
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, u, NORMAL, &f));
+    body(m, SS_DRIVE_SPEED, SS_INT_EULER);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, u, NORMAL, &f));
     for (i = 0; i < 2000; i++) {
-        float twist = m.x[SS_X_PHI(&m, 0)];
-        ss_model_step(&m);
-        if (m.x[SS_X_W(&m, 0)] != 0.0f) {
+        float twist = m->x[SS_X_PHI(m, 0)];
+        ss_model_step(m);
+        if (m->x[SS_X_W(m, 0)] != 0.0f) {
             twist_at_break = twist;
             break;
         }
@@ -104,25 +107,25 @@ static void test_spring_windup_breaks_away_at_static_twist(void)
  * to rest at exactly zero and stays there. */
 static void check_slide_to_rest(uint8_t integrator)
 {
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
     uint32_t i;
     float e_prev;
-    body(&m, SS_DRIVE_TORQUE, integrator);
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, 0, NORMAL, &f));
-    m.x[SS_X_W(&m, 0)] = 5.0f;
-    e_prev = ss_model_energy(&m);
+    body(m, SS_DRIVE_TORQUE, integrator);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0, NORMAL, &f));
+    m->x[SS_X_W(m, 0)] = 5.0f;
+    e_prev = ss_model_energy(m);
     for (i = 0; i < 1000; i++) {
         float e;
-        ss_model_step(&m);
-        e = ss_model_energy(&m);
+        ss_model_step(m);
+        e = ss_model_energy(m);
         TEST_ASSERT_TRUE(e <= e_prev);
         e_prev = e;
     }
-    TEST_ASSERT_TRUE(m.x[SS_X_W(&m, 0)] == 0.0f);
-    TEST_ASSERT_TRUE(m.stuck);
+    TEST_ASSERT_TRUE(m->x[SS_X_W(m, 0)] == 0.0f);
+    TEST_ASSERT_TRUE(m->stuck);
     /* stopping time (5 rad/s) J / (R N mu_c + tc) = 0.161 s, within a step */
-    ss_model_set_input(&m, 0, NORMAL, &f);
+    ss_model_set_input(m, 0, NORMAL, &f);
 }
 
 static void test_friction_only_removes_energy_euler(void) { check_slide_to_rest(SS_INT_EULER); }
@@ -134,22 +137,69 @@ static void test_friction_power_never_positive_in_stick_slip(void)
 {
     ss_rig_params p;
     ss_sim_settings s;
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
     uint32_t i, stuck_steps = 0;
     ss_rig_defaults(&p);
     ss_sim_defaults(&s);
     s.h = 1e-3f;
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(&m, &p, &s, &f));
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, 0.38f, 7.5f, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(m, &p, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0.38f, 7.5f, &f));
     for (i = 0; i < 5000; i++) {
         float w;
-        ss_model_step(&m);
-        w = m.x[SS_X_W(&m, 2)];
-        TEST_ASSERT_TRUE(ss_model_friction_torque(&m) * w >= 0.0f);
-        stuck_steps += m.stuck;
+        ss_model_step(m);
+        w = m->x[SS_X_W(m, 2)];
+        TEST_ASSERT_TRUE(ss_model_friction_torque(m) * w >= 0.0f);
+        stuck_steps += m->stuck;
     }
     TEST_ASSERT_TRUE(stuck_steps > 100); /* the case did stick */
+}
+
+/* The smoothed and the LuGre variants brake a sliding body too, in both
+ * integrators: after 0.05 s of unforced sliding the speed has dropped by the
+ * kinetic deceleration (R N mu_c + tc) / J within a few per cent. */
+static float slide(uint8_t integrator, uint8_t stick_mode, uint8_t law)
+{
+    ss_chain_params c;
+    ss_sim_settings s;
+    ss_model *m = &g_model;
+    ss_fault f;
+    uint8_t j;
+    for (j = 0; j < SS_MAX_DOF; j++)
+        c.J[j] = c.k[j] = c.c[j] = c.b[j] = c.tc[j] = 0;
+    c.n = 1;
+    c.drive = SS_DRIVE_TORQUE;
+    c.J[0] = 0.01f;
+    c.tc[0] = TC;
+    c.r_eff = R_EFF;
+    c.normal_max = 100;
+    c.w_max = 10; /* bounds the LuGre bristle rate RK4 must resolve */
+    ss_fric_defaults(&c.fric, law);
+    c.fric.mu_s = MU_S;
+    c.fric.mu_c = MU_C;
+    c.fric.w_s = 0.05f;   /* LuGre: a curve already flat at mu_c while sliding */
+    c.fric.sigma1 = 0.0f; /* no bristle-damping impulse while the bristles load */
+    ss_sim_defaults(&s);
+    s.h = 1e-5f;
+    s.integrator = integrator;
+    s.stick_mode = stick_mode;
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(m, &c, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0, NORMAL, &f));
+    m->x[SS_X_W(m, 0)] = 5.0f;
+    ss_model_run(m, 5000);
+    return 5.0f - (float)m->x[SS_X_W(m, 0)];
+}
+
+static void test_tanh_and_lugre_variants_brake_in_both_integrators(void)
+{
+    float expected = 0.05f * (R_EFF * NORMAL * MU_C + TC) / 0.01f; /* 1.55 rad/s */
+    uint8_t in;
+    for (in = 0; in < 2; in++) {
+        TEST_ASSERT_FLOAT_WITHIN(0.02f * expected, expected,
+                                 slide(in, SS_STICK_TANH, SS_FRIC_COULOMB));
+        TEST_ASSERT_FLOAT_WITHIN(0.02f * expected, expected,
+                                 slide(in, SS_STICK_SWITCH, SS_FRIC_LUGRE));
+    }
 }
 
 int main(void)
@@ -161,5 +211,6 @@ int main(void)
     RUN_TEST(test_friction_only_removes_energy_euler);
     RUN_TEST(test_friction_only_removes_energy_rk4);
     RUN_TEST(test_friction_power_never_positive_in_stick_slip);
+    RUN_TEST(test_tanh_and_lugre_variants_brake_in_both_integrators);
     return UNITY_END();
 }

@@ -5,6 +5,9 @@
 #include "sim.h"
 #include "unity.h"
 
+/* One model for all tests: it takes ~800 bytes of the AVR's 2 KB of RAM. */
+static ss_model g_model;
+
 void setUp(void) {}
 void tearDown(void) {}
 
@@ -37,14 +40,14 @@ static result ds2_at(float rpm, float wob)
 {
     ss_ds2_params p;
     ss_sim_settings s;
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
     ss_ds2_defaults(&p);
     ss_sim_defaults(&s);
     s.h = 0.01f;
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_ds2_model(&m, &p, &s, &f));
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, rpm * RPM, wob, &f));
-    return settle_and_measure(&m, 150.0f, 100.0f);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_ds2_model(m, &p, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, rpm * RPM, wob, &f));
+    return settle_and_measure(m, 150.0f, 100.0f);
 }
 
 static void test_drill_string_sticks_and_slips_at_low_rpm_high_wob(void)
@@ -68,14 +71,14 @@ static result rig_at(float duty, float normal, float t_settle)
 {
     ss_rig_params p;
     ss_sim_settings s;
-    ss_model m;
+    ss_model *m = &g_model;
     ss_fault f;
     ss_rig_defaults(&p);
     ss_sim_defaults(&s);
     s.h = 1e-3f;
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(&m, &p, &s, &f));
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(&m, duty, normal, &f));
-    return settle_and_measure(&m, t_settle, 5.0f);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_rig_model(m, &p, &s, &f));
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, duty, normal, &f));
+    return settle_and_measure(m, t_settle, 5.0f);
 }
 
 static void test_rig_sticks_and_slips_near_55_rpm_and_7_5_newton(void)

@@ -1,0 +1,83 @@
+# Front door of the project. `make test` installs what it needs on first use.
+#
+#   make setup         Debian packages, .venv/, offline PlatformIO core (tools/setup.sh)
+#   make test          C tests on host (float and double) and on simulated ATmega328P,
+#                      then the host Python tests (tests/host) when present
+#   make ctest-native  C tests on the host only (native, native_double)
+#   make ctest-avr     C tests on the simulated ATmega328P only (uno_sim)
+#   make simavr-run    build out/bin/simavr_run (the simavr runner)
+#   make bench         benchmarks: table on stdout, out/bench.json
+#   make demo          simulate the rig and the 2-DOF drill string, figures in out/demo/
+#   make clean         remove build outputs (keeps .venv/ and .pio-core/)
+#   make distclean     also remove .venv/ and .pio-core/
+
+SHELL := /bin/bash
+.DEFAULT_GOAL := test
+
+include tools/pio.mk
+
+OUT        := out
+SETUP_STAMP := $(VENV)/.setup.stamp
+C_ENVS     := -e native -e native_double -e uno_sim
+
+# Re-run setup when its inputs change, or when the venv / core is gone.
+SETUP_INPUTS := tools/setup.sh tools/requirements.txt \
+                $(wildcard host/pyproject.toml host/setup.py host/setup.cfg \
+                           host/*/_build*.py sim_c/*.c sim_c/*.h)
+ifeq ($(wildcard $(PIO_CORE_DIR)/packages/tool-scons/.piopm),)
+SETUP_FORCE := FORCE
+endif
+
+.PHONY: setup test ctest ctest-native ctest-avr pytest-host simavr-run bench demo \
+        clean distclean FORCE
+
+setup: $(SETUP_STAMP)
+
+$(SETUP_STAMP): $(SETUP_INPUTS) $(SETUP_FORCE)
+	bash tools/setup.sh
+	@touch $@
+
+# ---- simavr runner ----------------------------------------------------------
+SIMAVR_CFLAGS := -std=gnu99 -O2 -Wall -Wextra $(shell pkg-config --cflags simavr 2>/dev/null || echo -I/usr/include/simavr)
+SIMAVR_LIBS   := $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr) -lelf
+
+simavr-run: $(OUT)/bin/simavr_run
+
+$(OUT)/bin/simavr_run: hil/simavr_run/simavr_run.c
+	@mkdir -p $(@D)
+	$(CC) $(SIMAVR_CFLAGS) -o $@ $< $(SIMAVR_LIBS)
+
+# ---- tests -------------------------------------------------------------------
+test: ctest pytest-host
+
+ctest: setup $(OUT)/bin/simavr_run
+	$(PIO) test $(C_ENVS)
+
+ctest-native: setup
+	$(PIO) test -e native -e native_double
+
+ctest-avr: setup $(OUT)/bin/simavr_run
+	$(PIO) test -e uno_sim
+
+# pytest's exit code 5 (no test collected) is a failure like any other.
+pytest-host: setup
+	$(VENV)/bin/pytest -q tests/host
+
+# ---- benchmarks and demo -----------------------------------------------------
+bench: setup $(OUT)/bin/simavr_run
+	$(VENV)/bin/python tools/bench/run_bench.py
+
+demo: setup
+	$(VENV)/bin/stickslip simulate rig --duration 20 --out $(OUT)/demo/rig
+	$(VENV)/bin/stickslip simulate ds2 --duration 200 --out $(OUT)/demo/ds2
+	@echo "demo figures: $(OUT)/demo/rig.png $(OUT)/demo/ds2.png"
+
+# ---- cleaning -------------------------------------------------------------------
+clean:
+	rm -rf .pio $(OUT) build
+	find . \( -path ./.venv -o -path ./.pio-core -o -path ./.git \) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV) $(PIO_CORE_DIR)
+
+FORCE:

@@ -1,0 +1,15 @@
+"""Build of the C extension modules (metadata: pyproject.toml).
+
+``cffi_modules`` runs stickslip/_build_sim.py, which preprocesses
+../sim_c/sim.h into the cdef and compiles every ../sim_c/*.c twice:
+stickslip._sim_float (ss_real = float) and stickslip._sim_double.
+"""
+
+from setuptools import setup
+
+setup(
+    cffi_modules=[
+        "stickslip/_build_sim.py:ffi_float",
+        "stickslip/_build_sim.py:ffi_double",
+    ],
+)

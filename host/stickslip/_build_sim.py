@@ -1,0 +1,164 @@
+"""cffi (API mode) builder of the two extension modules of the C model.
+
+* ``stickslip._sim_float``  -- ss_real = float, bit-comparable with the board;
+* ``stickslip._sim_double`` -- ss_real = double (``-DSS_REAL_DOUBLE=1``).
+
+Each module compiles every ``sim_c/*.c`` (the directory ``host/../sim_c``). The
+cdef is not hand-written: it is the output of the C preprocessor run on
+``sim_c/sim.h`` with ``-DSS_NO_SYSTEM_HEADERS=1`` (cffi knows the <stdint.h>
+types natively), so structs, enums and prototypes are read from the header.
+Macros vanish in preprocessing; sizes are available through ``enum ss_limits``.
+
+The sources are compiled as one translation unit per module (a generated
+``#include`` of each ``sim_c/*.c``), so that the float and the double build never
+share object files in the build directory. ``-ffp-contract=off`` keeps the
+host from fusing multiply-adds, which the board (avr-gcc) never does.
+
+Used by ``setup.py`` (``cffi_modules``) at ``pip install [-e] host``; run it
+directly (``python host/stickslip/_build_sim.py``) to build both modules in
+place for development.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+
+from cffi import FFI
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SIM_C = os.path.normpath(os.path.join(HERE, "..", "..", "sim_c"))
+
+# Host-side helper compiled into the extension only (sim_c is not changed): run
+# the model in chunks of `every` steps and copy the state after each chunk, so
+# that Model.run() records without a Python call per step.
+HOST_HELPER_CDEF = """
+const char *ss_host_source_hash(void);
+void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
+                    uint8_t *stuck, ss_real *t_fric, int32_t *turns, uint32_t *steps);
+"""
+
+HOST_HELPER_SRC = """
+const char *ss_host_source_hash(void) { return SS_HOST_SOURCE_HASH; }
+
+void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
+                    uint8_t *stuck, ss_real *t_fric, int32_t *turns, uint32_t *steps)
+{
+    uint32_t r, i, nx = 2u * m->n + 4u;
+    for (r = 0; r < n_rec; r++) {
+        ss_model_run(m, every);
+        for (i = 0; i < nx; i++)
+            xs[(size_t)r * nx + i] = m->x[i];
+        stuck[r] = m->stuck;
+        t_fric[r] = ss_model_friction_torque(m);
+        turns[r] = m->turns;
+        steps[r] = m->steps;
+    }
+}
+"""
+
+PRECISIONS = ("float", "double")
+
+
+def _defines(precision: str) -> list[str]:
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, not {precision!r}")
+    return ["-DSS_REAL_DOUBLE=1"] if precision == "double" else []
+
+
+def _compiler() -> list[str]:
+    cc = os.environ.get("CC")
+    if cc:
+        return shlex.split(cc)
+    for name in ("cc", "gcc", "clang"):
+        if shutil.which(name):
+            return [name]
+    raise RuntimeError("no C compiler found (cc, gcc or clang); set CC")
+
+
+def preprocessed_header(precision: str) -> str:
+    """sim_c/sim.h after the C preprocessor: the cdef of the binding."""
+    header = os.path.join(SIM_C, "sim.h")
+    if not os.path.isfile(header):
+        raise RuntimeError(f"C model header not found: {header}")
+    cmd = [*_compiler(), "-E", "-P", "-DSS_NO_SYSTEM_HEADERS=1", *_defines(precision), header]
+    try:
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    except subprocess.CalledProcessError as exc:  # pragma: no cover - build failure
+        raise RuntimeError(f"preprocessing failed: {' '.join(cmd)}\n{exc.stderr}") from exc
+    return out.stdout
+
+
+def sim_sources() -> list[str]:
+    """All C sources of the model, sorted (every sim_c/*.c)."""
+    files = sorted(glob.glob(os.path.join(SIM_C, "*.c")))
+    if not files:
+        raise RuntimeError(f"no C sources in {SIM_C}")
+    return files
+
+
+def source_hash(sim_c: str = SIM_C) -> str:
+    """sha256 of every sim_c/*.c and *.h (names and contents): compiled into the
+    modules so that a build older than the sources can be detected."""
+    h = hashlib.sha256()
+    for path in sorted(glob.glob(os.path.join(sim_c, "*.[ch]"))):
+        h.update(os.path.basename(path).encode() + b"\0")
+        with open(path, "rb") as f:
+            h.update(f.read() + b"\0")
+    return h.hexdigest()
+
+
+def make_ffi(precision: str) -> FFI:
+    ffi = FFI()
+    ffi.cdef(preprocessed_header(precision))
+    ffi.cdef(HOST_HELPER_CDEF)
+    lines = []
+    if precision == "double":
+        lines.append("#define SS_REAL_DOUBLE 1")
+    lines.append(f'#define SS_HOST_SOURCE_HASH "{source_hash()}"')
+    lines.append('#include "sim.h"')
+    # one translation unit: quoted includes inside each file resolve in sim_c/
+    lines += [f'#include "{os.path.basename(src)}"' for src in sim_sources()]
+    lines.append(HOST_HELPER_SRC)
+    ffi.set_source(
+        f"stickslip._sim_{precision}",
+        "\n".join(lines),
+        include_dirs=[SIM_C],
+        depends=[*sim_sources(), *glob.glob(os.path.join(SIM_C, "*.h"))],
+        extra_compile_args=["-std=c99", "-O2", "-ffp-contract=off"],
+        libraries=["m"],
+    )
+    return ffi
+
+
+def ffi_float() -> FFI:
+    """Builder of stickslip._sim_float (named in setup.py cffi_modules)."""
+    return make_ffi("float")
+
+
+def ffi_double() -> FFI:
+    """Builder of stickslip._sim_double (named in setup.py cffi_modules)."""
+    return make_ffi("double")
+
+
+def build_inplace(tmpdir: str | None = None) -> list[str]:
+    """Compile both modules into the package directory (development helper)."""
+    tmp = tmpdir or os.path.join(HERE, "..", "build", "cffi")
+    outs = []
+    for builder in (ffi_float, ffi_double):
+        so = builder().compile(tmpdir=tmp, verbose=False)
+        dest = os.path.join(HERE, os.path.basename(so))
+        shutil.copy2(so, dest)
+        outs.append(dest)
+    return outs
+
+
+if __name__ == "__main__":
+    for path in build_inplace():
+        print(path)
+    sys.exit(0)

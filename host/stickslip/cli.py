@@ -1,0 +1,135 @@
+"""Command line: `stickslip simulate ...` runs the C model on the host and plots it.
+
+Exit codes: 0 done, 2 bad arguments or parameters (message on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics
+from .sim import DS2Params, DSNParams, Model, ParameterError, RigParams, SimSettings
+
+RPM = np.pi / 30  # rad/s per RPM
+
+MODELS = {
+    "rig": (RigParams, "duty of the H-bridge, -1..1", "pad normal force, N", 0.38, 7.5),
+    "ds2": (DS2Params, "surface speed, RPM", "weight on bit, N", 40.0, 120e3),
+    "dsn": (DSNParams, "surface speed, RPM", "weight on bit, N", 40.0, 120e3),
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="stickslip", description="Stick-slip rig toolkit (host).")
+    sub = ap.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("simulate", help="simulate a model at one set-point and plot it",
+                       description="Simulate the rig or a drill string with the C model "
+                                   "(sim_c through its binding) and write a figure, the "
+                                   "time series (.npz) and the stick-slip metrics (.json).")
+    s.add_argument("model", choices=sorted(MODELS), help="rig, ds2 (2-DOF string), dsn (N-DOF)")
+    s.add_argument("--u", type=float, help="drive input: rig duty (-1..1) or surface RPM "
+                                           "(default: a stick-slip set-point)")
+    s.add_argument("--normal", type=float, help="rig pad force (N) or weight on bit (N)")
+    s.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
+    s.add_argument("--settle", type=float, default=None,
+                   help="seconds discarded before the metrics (default: half the duration)")
+    s.add_argument("--h", type=float, default=None, help="fixed step, s (default per model)")
+    s.add_argument("--integrator", choices=["euler", "rk4"], default="euler")
+    s.add_argument("--precision", choices=["float", "double"], default="double")
+    s.add_argument("--n-dof", type=int, default=15, help="dsn: lumped inertias (default 15)")
+    s.add_argument("--out", type=Path, default=Path("out/simulate"),
+                   help="output prefix (default out/simulate)")
+    return ap
+
+
+def simulate(args: argparse.Namespace) -> dict:
+    cls, u_help, n_help, u_def, n_def = MODELS[args.model]
+    params = cls(n_dof=args.n_dof) if args.model == "dsn" else cls()
+    h = args.h if args.h is not None else (5e-4 if args.model == "rig" else 2e-3)
+    model = Model(params, SimSettings(h=h, integrator=args.integrator), precision=args.precision)
+    u = args.u if args.u is not None else u_def
+    normal = args.normal if args.normal is not None else n_def
+    model.set_input(u * RPM if args.model != "rig" else u, normal)
+
+    n_steps = int(round(args.duration / h))
+    record_every = max(1, int(round(1e-3 / h)))
+    rec = model.run(n_steps, record_every=record_every)
+    settle = args.settle if args.settle is not None else 0.5 * args.duration
+    lc = metrics.limit_cycle(rec["t"], rec["w_last"], t_start=settle)
+    result = {
+        "model": args.model, "u": u, "u_meaning": u_help, "normal": normal,
+        "normal_meaning": n_help, "h_s": h, "integrator": args.integrator,
+        "precision": args.precision, "duration_s": args.duration, "settle_s": settle,
+        "mean_speed_rad_s": lc.w_mean, "severity": lc.severity,
+        "stick_fraction": lc.stick_fraction, "period_s": lc.period,
+        "amplitude_rad_s": lc.amplitude,
+        "natural_freqs_rad_s": [float(w) for w in model.natural_freqs()[:4]],
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(args.out.with_suffix(".npz"), **rec)
+    args.out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+    _plot(rec, result, args.out.with_suffix(".png"))
+    return result
+
+
+def _plot(rec: dict, result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, w = rec["t"], rec["w"]
+    names = {"rig": ["motor", "rotor 2", "rotor 1 (brake)"], "ds2": ["top drive", "bit"]}
+    labels = names.get(result["model"], [f"inertia {j}" for j in range(w.shape[1])])
+    if w.shape[1] != len(labels):  # ideal speed drive or N-DOF: label first and last
+        labels = [f"inertia {j}" for j in range(w.shape[1])]
+        labels[-1] = "bit"
+    fig, (ax1, ax3, ax2) = plt.subplots(1, 3, figsize=(15, 4.5),
+                                        gridspec_kw={"width_ratios": [2, 1.2, 1]})
+    cols = range(w.shape[1]) if w.shape[1] <= 4 else [0, w.shape[1] // 2, w.shape[1] - 1]
+    period = result["period_s"]
+    t_zoom = t[-1] - (5 * period if np.isfinite(period) else 0.1 * t[-1])
+    zoom = t >= t_zoom
+    for j in cols:
+        ax1.plot(t, w[:, j], lw=0.6, label=labels[j])
+        ax3.plot(t[zoom], w[zoom, j], lw=1.0, label=labels[j])
+    ax1.set_xlabel("time [s]")
+    ax1.set_ylabel("speed [rad/s]")
+    ax1.set_title(f"{result['model']}: u = {result['u']:g}, normal = {result['normal']:g} N  "
+                  f"(severity {result['severity']:.2f}, stuck {100*result['stick_fraction']:.0f} %)")
+    ax1.legend(loc="upper right", fontsize=8)
+    ax1.grid(alpha=0.3)
+    ax3.set_xlabel("time [s]")
+    ax3.set_title(f"last cycles (period {period:.3g} s)")
+    ax3.grid(alpha=0.3)
+    steady = t >= result["settle_s"]
+    ax2.plot(rec["phi"][steady, -1], w[steady, -1], lw=0.6, color="C3")
+    ax2.set_xlabel("twist of the last shaft segment [rad]")
+    ax2.set_ylabel(f"{labels[-1]} speed [rad/s]")
+    ax2.set_title("phase plane (steady state)")
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        result = simulate(args)
+    except ParameterError as e:
+        print(f"stickslip: {e}", file=sys.stderr)
+        return 2
+    for k in ("mean_speed_rad_s", "severity", "stick_fraction", "period_s", "amplitude_rad_s"):
+        print(f"{k:18} {result[k]:.4g}")
+    print(f"wrote {args.out.with_suffix('.png')}, .npz, .json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""Model wrapper: recording, state access, energy, consistency between run(),
+step() and the two precisions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import stickslip
+
+
+def make(precision: str = "double") -> stickslip.Model:
+    m = stickslip.Model(stickslip.RigParams(), stickslip.SimSettings(h=5e-4), precision=precision)
+    m.set_input(0.38, 7.5)
+    return m
+
+
+def test_run_records_every_kth_step(precision: str) -> None:
+    m = make(precision)
+    rec = m.run(1003, record_every=10)
+    assert m.steps == 1003  # the 3 extra steps run unrecorded
+    n = m.n
+    assert (
+        rec["t"].shape == (100,)
+        and rec["w"].shape == (100, n)
+        and rec["x"].shape == (100, 2 * n + 4)
+    )
+    np.testing.assert_array_equal(rec["steps"], np.arange(1, 101) * 10)
+    np.testing.assert_allclose(rec["t"], rec["steps"] * m.h)
+    for key in ("w_last", "theta", "current", "friction_torque", "stuck", "phi", "z", "pi_int"):
+        assert rec[key].shape[0] == 100, key
+    assert rec["stuck"].dtype == bool
+    np.testing.assert_array_equal(rec["w_last"], rec["w"][:, -1])
+
+
+def test_run_equals_step_loop(precision: str) -> None:
+    a, b = make(precision), make(precision)
+    rec = a.run(500, record_every=50)
+    for _ in range(500):
+        b.step()
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(rec["x"][-1], b.state)
+    assert rec["friction_torque"][-1] == b.friction_torque()
+
+
+def test_state_layout_and_setter() -> None:
+    m = make()
+    m.advance(4000)
+    x = m.state
+    n = m.n
+    assert x.shape == (2 * n + 4,)
+    assert x[2 * n] > 0  # motor current, A
+    np.testing.assert_array_equal(m.deriv()[:n], np.r_[0.0, x[n : 2 * n - 1] - x[n + 1 : 2 * n]])
+    assert 0.0 <= x[2 * n + 3] < 2 * np.pi
+    assert m.angle(n - 1) == pytest.approx(x[2 * n + 3] + 2 * np.pi * m.turns)
+    y = x.copy()
+    y[n : 2 * n] = [1.0, 2.0, 3.0]
+    m.state = y
+    np.testing.assert_array_equal(m.state, y)
+    with pytest.raises(ValueError):
+        m.state = y[:-1]
+    m.reset()
+    assert m.steps == 0 and not m.state.any() and m.u == 0.0
+
+
+def test_float_and_double_agree_closely() -> None:
+    a, b = make("float"), make("double")
+    ra, rb = a.run(20_000, 100), b.run(20_000, 100)  # 10 s
+    assert a.ffi.sizeof("ss_real") == 4
+    # float32 values are exact in float64
+    np.testing.assert_array_equal(ra["x"].astype(np.float32).astype(np.float64), ra["x"])
+    np.testing.assert_allclose(ra["w"][:400], rb["w"][:400], atol=5e-3)  # first 2 s
+
+
+def test_energy_and_torques() -> None:
+    m = stickslip.Model(stickslip.RigParams())
+    assert m.energy() == 0.0
+    n = m.n
+    x = m.state
+    x[1], x[n + 2] = 0.1, 2.0  # twist of shaft 1, speed of rotor 1
+    m.state = x
+    p = m.params
+    assert m.energy() == pytest.approx(0.5 * p.k_shaft1 * 0.01 + 0.5 * p.J_rotor1 * 4.0)
+    # external torque on rotor 1: shaft 2 damping and the bearing's viscous loss
+    assert m.external_torque() == pytest.approx(-(p.c_shaft2 + p.b_rotor1) * 2.0)
+    dx = m.deriv()
+    assert dx[n + 2] == pytest.approx((m.external_torque() - m.friction_torque()) / p.J_rotor1)
+
+
+def test_chain_of_params_and_repr() -> None:
+    m = stickslip.Model(stickslip.DSNParams(n_dof=12), stickslip.SimSettings(h=1e-3))
+    ch = m.chain
+    assert ch.n == 12 and ch.J.shape == (12,) and np.all(ch.J > 0) and np.all(ch.k > 0)
+    m2 = stickslip.Model(ch, stickslip.SimSettings(h=1e-3))
+    np.testing.assert_allclose(m2.natural_freqs(), m.natural_freqs())
+    assert "DSNParams" in repr(m)
+
+
+@pytest.mark.parametrize(
+    "mode",
+    ["switch", "tanh", "lugre"],
+)
+def test_euler_speed_update_follows_deriv(mode: str, precision: str) -> None:
+    """One semi-implicit Euler step moves the speeds by h * (the speed rates of
+    ss_model_deriv) up to O(h) (whichever of twists or speeds it updates first),
+    in every stick mode: the friction element must act in all of them."""
+    fric = stickslip.FrictionParams(law="lugre", mu_s=0.8, mu_c=0.5, w_s=1.0 / 0.9)
+    p = stickslip.DS2Params(fric=fric) if mode == "lugre" else stickslip.DS2Params()
+    st = stickslip.SimSettings(h=1e-3, stick_mode="tanh" if mode == "tanh" else "switch")
+    m = stickslip.Model(p, st, precision=precision)
+    m.set_input(40 * np.pi / 30, 120e3)
+    m.advance(20_000)
+    for _ in range(100_000):  # until slipping forward, well away from rest
+        if m.state[2 * m.n - 1] > 0.5:
+            break
+        m.step()
+    assert m.state[2 * m.n - 1] > 0.5
+    n, x0 = m.n, m.state
+    rate = m.deriv(x0, slip_dir=1)[n : 2 * n]
+    assert abs(m.friction_torque()) > 1e3  # the bit's friction acts
+    m.step()
+    # rates are ~50 rad/s^2 here (bit friction ~1.6e4 N m on 374 kg m^2)
+    est = (m.state[n : 2 * n] - x0[n : 2 * n]) / m.h
+    np.testing.assert_allclose(est, rate, rtol=0.01, atol=0.5)
