@@ -17,3 +17,17 @@ int ss_check_range(ss_fault *fault, ss_real v, ss_real lo, ss_real hi, int code,
     }
     return code;
 }
+
+int ss_check_ranges(const void *obj, const ss_range *tab, uint8_t n, ss_fault *fault)
+{
+    uint8_t i;
+    for (i = 0; i < n; i++) {
+        ss_range r;
+        ss_real v;
+        SS_ROM_READ(&r, &tab[i], sizeof r);
+        memcpy(&v, (const char *)obj + r.offset, sizeof v);
+        if (ss_check_range(fault, v, r.lo, r.hi, r.code, r.field, 0) != SS_OK)
+            return r.code;
+    }
+    return SS_OK;
+}

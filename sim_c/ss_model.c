@@ -163,6 +163,33 @@ ss_real ss_chain_max_stable_step(const ss_chain_params *p, const ss_sim_settings
 
 /* ---- set-up ----------------------------------------------------------- */
 
+static const ss_range motor_ranges[] SS_ROM = {
+    SS_RANGE(ss_chain_params, motor_R, SS_R(1e-4), SS_R(1e4), SS_E_MOTOR, SS_F_RIG_MOTOR_R),
+    SS_RANGE(ss_chain_params, motor_L, SS_R(1e-7), SS_R(10), SS_E_MOTOR, SS_F_RIG_MOTOR_L),
+    SS_RANGE(ss_chain_params, motor_Ke, SS_R(1e-6), SS_R(1e3), SS_E_MOTOR, SS_F_RIG_MOTOR_KE),
+    SS_RANGE(ss_chain_params, motor_Kt, SS_R(1e-6), SS_R(1e3), SS_E_MOTOR, SS_F_RIG_MOTOR_KT),
+    SS_RANGE(ss_chain_params, v_supply, SS_R(0.1), SS_R(1e3), SS_E_MOTOR, SS_F_RIG_V_SUPPLY),
+};
+
+static const ss_range pi_ranges[] SS_ROM = {
+    SS_RANGE(ss_chain_params, pi_kp, 0, SS_R(1e9), SS_E_MOTOR, SS_F_DS2_PI_KP),
+    SS_RANGE(ss_chain_params, pi_ki, 0, SS_R(1e9), SS_E_MOTOR, SS_F_DS2_PI_KI),
+    SS_RANGE(ss_chain_params, pi_tmax, SS_R(1e-6), SS_R(1e9), SS_E_MOTOR, SS_F_DS2_PI_TMAX),
+};
+
+static const ss_range element_ranges[] SS_ROM = {
+    SS_RANGE(ss_chain_params, r_eff, SS_R(1e-6), SS_R(100), SS_E_GEOMETRY, SS_F_RIG_R_BRAKE),
+    SS_RANGE(ss_chain_params, normal_max, 0, SS_R(1e9), SS_E_INPUT, SS_F_RIG_NORMAL_MAX),
+    SS_RANGE(ss_chain_params, w_max, SS_R(1e-3), SS_R(1e4), SS_E_INPUT, SS_F_RIG_W_MAX),
+};
+
+static const ss_range settings_ranges[] SS_ROM = {
+    SS_RANGE(ss_sim_settings, tanh_eps, SS_R(1e-6), SS_R(1e3), SS_E_FRICTION, SS_F_SIM_TANH_EPS),
+    SS_RANGE(ss_sim_settings, w_eps, SS_R(1e-6), SS_R(1e3), SS_E_FRICTION, SS_F_SIM_W_EPS),
+};
+
+#define N_OF(tab) (uint8_t)(sizeof tab / sizeof tab[0])
+
 static int check_chain(const ss_chain_params *p, const ss_sim_settings *s, ss_fault *fault)
 {
     uint8_t j;
@@ -178,26 +205,24 @@ static int check_chain(const ss_chain_params *p, const ss_sim_settings *s, ss_fa
         SS_CHECK(fault, p->tc[j], 0, SS_R(1e9), SS_E_DAMPING, SS_F_CHAIN_TC, j);
     }
     if (p->drive == SS_DRIVE_DCMOTOR) {
-        SS_CHECK(fault, p->motor_R, SS_R(1e-4), SS_R(1e4), SS_E_MOTOR, SS_F_RIG_MOTOR_R, 0);
-        SS_CHECK(fault, p->motor_L, SS_R(1e-7), SS_R(10), SS_E_MOTOR, SS_F_RIG_MOTOR_L, 0);
-        SS_CHECK(fault, p->motor_Ke, SS_R(1e-6), SS_R(1e3), SS_E_MOTOR, SS_F_RIG_MOTOR_KE, 0);
-        SS_CHECK(fault, p->motor_Kt, SS_R(1e-6), SS_R(1e3), SS_E_MOTOR, SS_F_RIG_MOTOR_KT, 0);
-        SS_CHECK(fault, p->v_supply, SS_R(0.1), SS_R(1e3), SS_E_MOTOR, SS_F_RIG_V_SUPPLY, 0);
+        int rc = ss_check_ranges(p, motor_ranges, N_OF(motor_ranges), fault);
+        if (rc != SS_OK)
+            return rc;
     }
     if (p->drive == SS_DRIVE_PI) {
-        SS_CHECK(fault, p->pi_kp, 0, SS_R(1e9), SS_E_MOTOR, SS_F_DS2_PI_KP, 0);
-        SS_CHECK(fault, p->pi_ki, 0, SS_R(1e9), SS_E_MOTOR, SS_F_DS2_PI_KI, 0);
-        SS_CHECK(fault, p->pi_tmax, SS_R(1e-6), SS_R(1e9), SS_E_MOTOR, SS_F_DS2_PI_TMAX, 0);
+        int rc = ss_check_ranges(p, pi_ranges, N_OF(pi_ranges), fault);
+        if (rc != SS_OK)
+            return rc;
     }
-    SS_CHECK(fault, p->r_eff, SS_R(1e-6), SS_R(100), SS_E_GEOMETRY, SS_F_RIG_R_BRAKE, 0);
-    SS_CHECK(fault, p->normal_max, 0, SS_R(1e9), SS_E_INPUT, SS_F_RIG_NORMAL_MAX, 0);
-    SS_CHECK(fault, p->w_max, SS_R(1e-3), SS_R(1e4), SS_E_INPUT, SS_F_RIG_W_MAX, 0);
+    {
+        int rc = ss_check_ranges(p, element_ranges, N_OF(element_ranges), fault);
+        if (rc != SS_OK)
+            return rc;
+    }
     SS_CHECK(fault, s->integrator, SS_INT_EULER, SS_INT_RK4, SS_E_ENUM, SS_F_SIM_INTEGRATOR, 0);
     SS_CHECK(fault, s->stick_mode, SS_STICK_SWITCH, SS_STICK_TANH, SS_E_ENUM,
              SS_F_SIM_STICK_MODE, 0);
-    SS_CHECK(fault, s->tanh_eps, SS_R(1e-6), SS_R(1e3), SS_E_FRICTION, SS_F_SIM_TANH_EPS, 0);
-    SS_CHECK(fault, s->w_eps, SS_R(1e-6), SS_R(1e3), SS_E_FRICTION, SS_F_SIM_W_EPS, 0);
-    return SS_OK;
+    return ss_check_ranges(s, settings_ranges, N_OF(settings_ranges), fault);
 }
 
 int ss_model_init(ss_model *m, const ss_chain_params *p, const ss_sim_settings *s,

@@ -48,30 +48,34 @@ void ss_rig_defaults(ss_rig_params *p)
     ss_fric_defaults(&p->fric, SS_FRIC_STRIBECK);
 }
 
+static const ss_range rig_ranges[] SS_ROM = {
+    SS_RANGE(ss_rig_params, motor_R, SS_R(1e-3), SS_R(1e3), SS_E_MOTOR, SS_F_RIG_MOTOR_R),
+    SS_RANGE(ss_rig_params, motor_L, SS_R(1e-6), SS_R(1.0), SS_E_MOTOR, SS_F_RIG_MOTOR_L),
+    SS_RANGE(ss_rig_params, motor_Ke, SS_R(1e-4), SS_R(100), SS_E_MOTOR, SS_F_RIG_MOTOR_KE),
+    SS_RANGE(ss_rig_params, motor_Kt, SS_R(1e-4), SS_R(100), SS_E_MOTOR, SS_F_RIG_MOTOR_KT),
+    SS_RANGE(ss_rig_params, v_supply, SS_R(0.5), SS_R(100), SS_E_MOTOR, SS_F_RIG_V_SUPPLY),
+    SS_RANGE(ss_rig_params, J_motor, SS_R(1e-7), SS_R(10), SS_E_INERTIA, SS_F_RIG_J_MOTOR),
+    SS_RANGE(ss_rig_params, J_rotor2, SS_R(1e-7), SS_R(10), SS_E_INERTIA, SS_F_RIG_J_ROTOR2),
+    SS_RANGE(ss_rig_params, J_rotor1, SS_R(1e-7), SS_R(10), SS_E_INERTIA, SS_F_RIG_J_ROTOR1),
+    SS_RANGE(ss_rig_params, k_shaft1, SS_R(1e-3), SS_R(1e6), SS_E_STIFFNESS, SS_F_RIG_K_SHAFT1),
+    SS_RANGE(ss_rig_params, c_shaft1, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_C_SHAFT1),
+    SS_RANGE(ss_rig_params, k_shaft2, SS_R(1e-3), SS_R(1e6), SS_E_STIFFNESS, SS_F_RIG_K_SHAFT2),
+    SS_RANGE(ss_rig_params, c_shaft2, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_C_SHAFT2),
+    SS_RANGE(ss_rig_params, b_motor, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_B_MOTOR),
+    SS_RANGE(ss_rig_params, b_rotor2, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_B_ROTOR2),
+    SS_RANGE(ss_rig_params, b_rotor1, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_B_ROTOR1),
+    SS_RANGE(ss_rig_params, tc_motor, 0, SS_R(100), SS_E_DAMPING, SS_F_RIG_TC_MOTOR),
+    SS_RANGE(ss_rig_params, tc_rotor2, 0, SS_R(100), SS_E_DAMPING, SS_F_RIG_TC_ROTOR2),
+    SS_RANGE(ss_rig_params, tc_rotor1, 0, SS_R(100), SS_E_DAMPING, SS_F_RIG_TC_ROTOR1),
+    SS_RANGE(ss_rig_params, r_brake, SS_R(1e-3), SS_R(1.0), SS_E_GEOMETRY, SS_F_RIG_R_BRAKE),
+    SS_RANGE(ss_rig_params, normal_max, SS_R(0.1), SS_R(1e4), SS_E_INPUT, SS_F_RIG_NORMAL_MAX),
+    SS_RANGE(ss_rig_params, w_max, SS_R(0.1), SS_R(1e4), SS_E_INPUT, SS_F_RIG_W_MAX),
+};
+
 int ss_rig_validate(const ss_rig_params *p, ss_fault *f)
 {
-    SS_CHECK(f, p->motor_R, SS_R(1e-3), SS_R(1e3), SS_E_MOTOR, SS_F_RIG_MOTOR_R, 0);
-    SS_CHECK(f, p->motor_L, SS_R(1e-6), SS_R(1.0), SS_E_MOTOR, SS_F_RIG_MOTOR_L, 0);
-    SS_CHECK(f, p->motor_Ke, SS_R(1e-4), SS_R(100), SS_E_MOTOR, SS_F_RIG_MOTOR_KE, 0);
-    SS_CHECK(f, p->motor_Kt, SS_R(1e-4), SS_R(100), SS_E_MOTOR, SS_F_RIG_MOTOR_KT, 0);
-    SS_CHECK(f, p->v_supply, SS_R(0.5), SS_R(100), SS_E_MOTOR, SS_F_RIG_V_SUPPLY, 0);
-    SS_CHECK(f, p->J_motor, SS_R(1e-7), SS_R(10), SS_E_INERTIA, SS_F_RIG_J_MOTOR, 0);
-    SS_CHECK(f, p->J_rotor2, SS_R(1e-7), SS_R(10), SS_E_INERTIA, SS_F_RIG_J_ROTOR2, 0);
-    SS_CHECK(f, p->J_rotor1, SS_R(1e-7), SS_R(10), SS_E_INERTIA, SS_F_RIG_J_ROTOR1, 0);
-    SS_CHECK(f, p->k_shaft1, SS_R(1e-3), SS_R(1e6), SS_E_STIFFNESS, SS_F_RIG_K_SHAFT1, 0);
-    SS_CHECK(f, p->c_shaft1, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_C_SHAFT1, 0);
-    SS_CHECK(f, p->k_shaft2, SS_R(1e-3), SS_R(1e6), SS_E_STIFFNESS, SS_F_RIG_K_SHAFT2, 0);
-    SS_CHECK(f, p->c_shaft2, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_C_SHAFT2, 0);
-    SS_CHECK(f, p->b_motor, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_B_MOTOR, 0);
-    SS_CHECK(f, p->b_rotor2, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_B_ROTOR2, 0);
-    SS_CHECK(f, p->b_rotor1, 0, SS_R(1e3), SS_E_DAMPING, SS_F_RIG_B_ROTOR1, 0);
-    SS_CHECK(f, p->tc_motor, 0, SS_R(100), SS_E_DAMPING, SS_F_RIG_TC_MOTOR, 0);
-    SS_CHECK(f, p->tc_rotor2, 0, SS_R(100), SS_E_DAMPING, SS_F_RIG_TC_ROTOR2, 0);
-    SS_CHECK(f, p->tc_rotor1, 0, SS_R(100), SS_E_DAMPING, SS_F_RIG_TC_ROTOR1, 0);
-    SS_CHECK(f, p->r_brake, SS_R(1e-3), SS_R(1.0), SS_E_GEOMETRY, SS_F_RIG_R_BRAKE, 0);
-    SS_CHECK(f, p->normal_max, SS_R(0.1), SS_R(1e4), SS_E_INPUT, SS_F_RIG_NORMAL_MAX, 0);
-    SS_CHECK(f, p->w_max, SS_R(0.1), SS_R(1e4), SS_E_INPUT, SS_F_RIG_W_MAX, 0);
-    return ss_fric_validate(&p->fric, f);
+    int rc = ss_check_ranges(p, rig_ranges, sizeof rig_ranges / sizeof rig_ranges[0], f);
+    return (rc != SS_OK) ? rc : ss_fric_validate(&p->fric, f);
 }
 
 int ss_rig_chain(const ss_rig_params *p, ss_chain_params *c, ss_fault *f)
@@ -148,34 +152,34 @@ static int check_drive(uint8_t drive, int field, ss_fault *f)
     return SS_E_ENUM;
 }
 
-static int check_pi(ss_real kp, ss_real ki, ss_real tmax, int f_kp, ss_fault *f)
-{
-    SS_CHECK(f, kp, 0, SS_R(1e9), SS_E_MOTOR, f_kp, 0);
-    SS_CHECK(f, ki, 0, SS_R(1e9), SS_E_MOTOR, f_kp + 1, 0);
-    SS_CHECK(f, tmax, SS_R(1e-3), SS_R(1e9), SS_E_MOTOR, f_kp + 2, 0);
-    return SS_OK;
-}
+static const ss_range ds2_pi_ranges[] SS_ROM = {
+    SS_RANGE(ss_ds2_params, J_td, SS_R(1e-3), SS_R(1e7), SS_E_INERTIA, SS_F_DS2_J_TD),
+    SS_RANGE(ss_ds2_params, b_td, 0, SS_R(1e7), SS_E_DAMPING, SS_F_DS2_B_TD),
+    SS_RANGE(ss_ds2_params, pi_kp, 0, SS_R(1e9), SS_E_MOTOR, SS_F_DS2_PI_KP),
+    SS_RANGE(ss_ds2_params, pi_ki, 0, SS_R(1e9), SS_E_MOTOR, SS_F_DS2_PI_KI),
+    SS_RANGE(ss_ds2_params, pi_tmax, SS_R(1e-3), SS_R(1e9), SS_E_MOTOR, SS_F_DS2_PI_TMAX),
+};
+
+static const ss_range ds2_ranges[] SS_ROM = {
+    SS_RANGE(ss_ds2_params, J_bha, SS_R(1e-3), SS_R(1e7), SS_E_INERTIA, SS_F_DS2_J_BHA),
+    SS_RANGE(ss_ds2_params, k, SS_R(1e-3), SS_R(1e9), SS_E_STIFFNESS, SS_F_DS2_K),
+    SS_RANGE(ss_ds2_params, c, 0, SS_R(1e7), SS_E_DAMPING, SS_F_DS2_C),
+    SS_RANGE(ss_ds2_params, b_bha, 0, SS_R(1e7), SS_E_DAMPING, SS_F_DS2_B_BHA),
+    SS_RANGE(ss_ds2_params, r_bit, SS_R(1e-3), SS_R(2.0), SS_E_GEOMETRY, SS_F_DS2_R_BIT),
+    SS_RANGE(ss_ds2_params, wob_max, SS_R(1.0), SS_R(1e8), SS_E_INPUT, SS_F_DS2_WOB_MAX),
+    SS_RANGE(ss_ds2_params, w_max, SS_R(0.1), SS_R(1e3), SS_E_INPUT, SS_F_DS2_W_MAX),
+};
+
+#define N_OF(tab) (uint8_t)(sizeof tab / sizeof tab[0])
 
 int ss_ds2_validate(const ss_ds2_params *p, ss_fault *f)
 {
     int rc = check_drive(p->drive, SS_F_DS2_DRIVE, f);
-    if (rc != SS_OK)
-        return rc;
-    if (p->drive == SS_DRIVE_PI) {
-        SS_CHECK(f, p->J_td, SS_R(1e-3), SS_R(1e7), SS_E_INERTIA, SS_F_DS2_J_TD, 0);
-        SS_CHECK(f, p->b_td, 0, SS_R(1e7), SS_E_DAMPING, SS_F_DS2_B_TD, 0);
-        rc = check_pi(p->pi_kp, p->pi_ki, p->pi_tmax, SS_F_DS2_PI_KP, f);
-        if (rc != SS_OK)
-            return rc;
-    }
-    SS_CHECK(f, p->J_bha, SS_R(1e-3), SS_R(1e7), SS_E_INERTIA, SS_F_DS2_J_BHA, 0);
-    SS_CHECK(f, p->k, SS_R(1e-3), SS_R(1e9), SS_E_STIFFNESS, SS_F_DS2_K, 0);
-    SS_CHECK(f, p->c, 0, SS_R(1e7), SS_E_DAMPING, SS_F_DS2_C, 0);
-    SS_CHECK(f, p->b_bha, 0, SS_R(1e7), SS_E_DAMPING, SS_F_DS2_B_BHA, 0);
-    SS_CHECK(f, p->r_bit, SS_R(1e-3), SS_R(2.0), SS_E_GEOMETRY, SS_F_DS2_R_BIT, 0);
-    SS_CHECK(f, p->wob_max, SS_R(1.0), SS_R(1e8), SS_E_INPUT, SS_F_DS2_WOB_MAX, 0);
-    SS_CHECK(f, p->w_max, SS_R(0.1), SS_R(1e3), SS_E_INPUT, SS_F_DS2_W_MAX, 0);
-    return ss_fric_validate(&p->fric, f);
+    if (rc == SS_OK && p->drive == SS_DRIVE_PI)
+        rc = ss_check_ranges(p, ds2_pi_ranges, N_OF(ds2_pi_ranges), f);
+    if (rc == SS_OK)
+        rc = ss_check_ranges(p, ds2_ranges, N_OF(ds2_ranges), f);
+    return (rc != SS_OK) ? rc : ss_fric_validate(&p->fric, f);
 }
 
 int ss_ds2_chain(const ss_ds2_params *p, ss_chain_params *c, ss_fault *f)
@@ -242,6 +246,28 @@ void ss_dsn_defaults(ss_dsn_params *p)
     p->fric.delta = SS_R(1.0);
 }
 
+static const ss_range dsn_pi_ranges[] SS_ROM = {
+    SS_RANGE(ss_dsn_params, J_td, SS_R(1e-3), SS_R(1e7), SS_E_INERTIA, SS_F_DSN_J_TD),
+    SS_RANGE(ss_dsn_params, b_td, 0, SS_R(1e7), SS_E_DAMPING, SS_F_DSN_B_TD),
+    SS_RANGE(ss_dsn_params, pi_kp, 0, SS_R(1e9), SS_E_MOTOR, SS_F_DSN_PI_KP),
+    SS_RANGE(ss_dsn_params, pi_ki, 0, SS_R(1e9), SS_E_MOTOR, SS_F_DSN_PI_KI),
+    SS_RANGE(ss_dsn_params, pi_tmax, SS_R(1e-3), SS_R(1e9), SS_E_MOTOR, SS_F_DSN_PI_TMAX),
+};
+
+static const ss_range dsn_ranges[] SS_ROM = {
+    SS_RANGE(ss_dsn_params, L_pipe, SS_R(1.0), SS_R(2e4), SS_E_GEOMETRY, SS_F_DSN_L_PIPE),
+    SS_RANGE(ss_dsn_params, od_pipe, SS_R(0.01), SS_R(1.0), SS_E_GEOMETRY, SS_F_DSN_OD_PIPE),
+    SS_RANGE(ss_dsn_params, L_bha, SS_R(1.0), SS_R(2e4), SS_E_GEOMETRY, SS_F_DSN_L_BHA),
+    SS_RANGE(ss_dsn_params, od_bha, SS_R(0.01), SS_R(1.0), SS_E_GEOMETRY, SS_F_DSN_OD_BHA),
+    SS_RANGE(ss_dsn_params, shear_modulus, SS_R(1e8), SS_R(1e12), SS_E_GEOMETRY, SS_F_DSN_SHEAR_MODULUS),
+    SS_RANGE(ss_dsn_params, density, SS_R(100), SS_R(3e4), SS_E_GEOMETRY, SS_F_DSN_DENSITY),
+    SS_RANGE(ss_dsn_params, beta, 0, SS_R(10), SS_E_DAMPING, SS_F_DSN_BETA),
+    SS_RANGE(ss_dsn_params, b_per_length, 0, SS_R(1e3), SS_E_DAMPING, SS_F_DSN_B_PER_LENGTH),
+    SS_RANGE(ss_dsn_params, r_bit, SS_R(1e-3), SS_R(2.0), SS_E_GEOMETRY, SS_F_DSN_R_BIT),
+    SS_RANGE(ss_dsn_params, wob_max, SS_R(1.0), SS_R(1e8), SS_E_INPUT, SS_F_DSN_WOB_MAX),
+    SS_RANGE(ss_dsn_params, w_max, SS_R(0.1), SS_R(1e3), SS_E_INPUT, SS_F_DSN_W_MAX),
+};
+
 int ss_dsn_validate(const ss_dsn_params *p, ss_fault *f)
 {
     int rc = check_drive(p->drive, SS_F_DSN_DRIVE, f);
@@ -250,26 +276,17 @@ int ss_dsn_validate(const ss_dsn_params *p, ss_fault *f)
     /* at least one pipe and one BHA element */
     SS_CHECK(f, p->n_dof, (p->drive == SS_DRIVE_PI) ? 3 : 2, SS_MAX_DOF, SS_E_DOF, SS_F_DSN_N_DOF,
              0);
-    SS_CHECK(f, p->L_pipe, SS_R(1.0), SS_R(2e4), SS_E_GEOMETRY, SS_F_DSN_L_PIPE, 0);
-    SS_CHECK(f, p->od_pipe, SS_R(0.01), SS_R(1.0), SS_E_GEOMETRY, SS_F_DSN_OD_PIPE, 0);
+    rc = ss_check_ranges(p, dsn_ranges, N_OF(dsn_ranges), f);
+    if (rc != SS_OK)
+        return rc;
+    /* the bores must leave a wall */
     SS_CHECK(f, p->id_pipe, 0, p->od_pipe * SS_R(0.99), SS_E_GEOMETRY, SS_F_DSN_ID_PIPE, 0);
-    SS_CHECK(f, p->L_bha, SS_R(1.0), SS_R(2e4), SS_E_GEOMETRY, SS_F_DSN_L_BHA, 0);
-    SS_CHECK(f, p->od_bha, SS_R(0.01), SS_R(1.0), SS_E_GEOMETRY, SS_F_DSN_OD_BHA, 0);
     SS_CHECK(f, p->id_bha, 0, p->od_bha * SS_R(0.99), SS_E_GEOMETRY, SS_F_DSN_ID_BHA, 0);
-    SS_CHECK(f, p->shear_modulus, SS_R(1e8), SS_R(1e12), SS_E_GEOMETRY, SS_F_DSN_SHEAR_MODULUS, 0);
-    SS_CHECK(f, p->density, SS_R(100), SS_R(3e4), SS_E_GEOMETRY, SS_F_DSN_DENSITY, 0);
-    SS_CHECK(f, p->beta, 0, SS_R(10), SS_E_DAMPING, SS_F_DSN_BETA, 0);
-    SS_CHECK(f, p->b_per_length, 0, SS_R(1e3), SS_E_DAMPING, SS_F_DSN_B_PER_LENGTH, 0);
     if (p->drive == SS_DRIVE_PI) {
-        SS_CHECK(f, p->J_td, SS_R(1e-3), SS_R(1e7), SS_E_INERTIA, SS_F_DSN_J_TD, 0);
-        SS_CHECK(f, p->b_td, 0, SS_R(1e7), SS_E_DAMPING, SS_F_DSN_B_TD, 0);
-        rc = check_pi(p->pi_kp, p->pi_ki, p->pi_tmax, SS_F_DSN_PI_KP, f);
+        rc = ss_check_ranges(p, dsn_pi_ranges, N_OF(dsn_pi_ranges), f);
         if (rc != SS_OK)
             return rc;
     }
-    SS_CHECK(f, p->r_bit, SS_R(1e-3), SS_R(2.0), SS_E_GEOMETRY, SS_F_DSN_R_BIT, 0);
-    SS_CHECK(f, p->wob_max, SS_R(1.0), SS_R(1e8), SS_E_INPUT, SS_F_DSN_WOB_MAX, 0);
-    SS_CHECK(f, p->w_max, SS_R(0.1), SS_R(1e3), SS_E_INPUT, SS_F_DSN_W_MAX, 0);
     return ss_fric_validate(&p->fric, f);
 }
 
