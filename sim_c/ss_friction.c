@@ -53,6 +53,7 @@ int ss_fric_init(ss_fric *f, const ss_fric_params *p, ss_fault *fault)
     f->law = p->law;
     f->n_points = p->n_points;
     f->mu_v = p->mu_v;
+    f->has_mu_v = (p->mu_v != 0);
     f->mu_c = p->mu_c;
     f->sigma0 = p->sigma0;
     f->sigma1 = p->sigma1;
@@ -115,7 +116,7 @@ ss_real ss_fric_curve(const ss_fric *f, ss_real w_abs)
     default: {
         ss_real x;
         uint8_t i;
-        if (w_abs >= f->w_end)
+        if (!SS_ABS_GT(f->w_end, w_abs)) /* w_abs >= w_end */
             return f->mu_end;
         x = w_abs * f->inv_dw;
         i = (uint8_t)x;

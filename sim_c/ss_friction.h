@@ -38,6 +38,7 @@ typedef struct {
 typedef struct {
     uint8_t law;
     uint8_t n_points;
+    uint8_t has_mu_v;  /* mu_v != 0 */
     ss_real mu_static; /* curve value at rest: the static limit */
     ss_real mu_c;
     ss_real mu_v;

@@ -344,10 +344,8 @@ static ss_real pi_integral_rate(const ss_model *m, const ss_real *x)
 
 static ss_real bearing_coulomb(const ss_model *m, uint8_t j, ss_real w)
 {
-    if (w > m->w_eps)
-        return m->tc[j];
-    if (w < -m->w_eps)
-        return -m->tc[j];
+    if (SS_ABS_GT(w, m->w_eps))
+        return SS_NEG(w) ? -m->tc[j] : m->tc[j];
     return m->tc_slope[j] * w;
 }
 
@@ -392,7 +390,7 @@ static ss_real friction_element(const ss_model *m, const ss_real *x, int8_t dir,
         ss_real kin = m->rN * ss_fric_curve(&m->fric, SS_FABS(w)) + m->tc[j];
         if (dir < 0)
             kin = -kin;
-        return m->fric.mu_v == 0 ? kin : kin + m->rN * m->fric.mu_v * w;
+        return m->fric.has_mu_v ? kin + m->rN * m->fric.mu_v * w : kin;
     }
 }
 
@@ -524,9 +522,9 @@ void ss_model_step(ss_model *m)
      * is within the static limit, else it breaks away in the torque's
      * direction. The mode holds for the whole step. */
     if (m->stick_mode == SS_STICK_SWITCH) {
-        if (w_before > 0) {
+        if (SS_POS(w_before)) {
             m->slip_dir = 1;
-        } else if (w_before < 0) {
+        } else if (SS_NEG(w_before)) {
             m->slip_dir = -1;
         } else {
             ss_real t = ss_model_external_torque(m, m->x);
@@ -543,7 +541,7 @@ void ss_model_step(ss_model *m)
     /* A zero crossing of the slip speed inside the step ends at rest when
      * static friction can hold the body there; otherwise it reverses. */
     if (m->stick_mode == SS_STICK_SWITCH &&
-        ((m->slip_dir > 0 && *wl <= 0) || (m->slip_dir < 0 && *wl >= 0))) {
+        ((m->slip_dir > 0 && !SS_POS(*wl)) || (m->slip_dir < 0 && !SS_NEG(*wl)))) {
         ss_real w_new = *wl, t, limit = m->rN * m->fric.mu_static + m->tc[last];
         *wl = 0;
         t = ss_model_external_torque(m, m->x);
@@ -551,10 +549,10 @@ void ss_model_step(ss_model *m)
             *wl = w_new;
     }
 
-    if (*th >= SS_TWO_PI) {
+    if (!SS_NEG(*th) && !SS_ABS_GT(SS_TWO_PI, *th)) { /* th >= 2 pi */
         *th -= SS_TWO_PI;
         m->turns++;
-    } else if (*th < 0) {
+    } else if (SS_NEG(*th)) {
         *th += SS_TWO_PI;
         m->turns--;
     }
