@@ -151,7 +151,9 @@ void ss_model_deriv(const ss_model *m, const ss_real *x, int8_t dir, ss_real *dx
  * at state x. Positive drives it forward. */
 ss_real ss_model_external_torque(const ss_model *m, const ss_real *x);
 
-/* Friction-element torque (N m, acting on the last inertia) at the current state. */
+/* Friction-element torque (N m, opposing forward motion of the last inertia)
+ * at the current state. With the stick switch it includes the last inertia's
+ * bearing Coulomb loss (the switch holds both); with tanh or LuGre it does not. */
 ss_real ss_model_friction_torque(const ss_model *m);
 
 /* Absolute angle of inertia j (rad), built from the last angle and the twists. */
