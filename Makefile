@@ -81,3 +81,5 @@ distclean: clean
 	rm -rf $(VENV) $(PIO_CORE_DIR)
 
 FORCE:
+include hil/plant/plant.mk
+include hil/board/board.mk

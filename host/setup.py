@@ -2,7 +2,8 @@
 
 ``cffi_modules`` runs stickslip/_build_sim.py, which preprocesses
 ../sim_c/sim.h into the cdef and compiles every ../sim_c/*.c twice:
-stickslip._sim_float (ss_real = float) and stickslip._sim_double.
+stickslip._sim_float (ss_real = float) and stickslip._sim_double;
+_build_proto.py builds stickslip._proto (the wire format) from ../firmware/protocol.h.
 """
 
 from setuptools import setup
@@ -11,5 +12,6 @@ setup(
     cffi_modules=[
         "stickslip/_build_sim.py:ffi_float",
         "stickslip/_build_sim.py:ffi_double",
+        "stickslip/_build_proto.py:ffi_proto",
     ],
 )

@@ -1,6 +1,13 @@
-"""Command line: `stickslip simulate ...` runs the C model on the host and plots it.
+"""Command line.
 
-Exit codes: 0 done, 2 bad arguments or parameters (message on stderr).
+* ``stickslip simulate``  runs the C model on the host and plots it;
+* ``stickslip flash``     writes a firmware hex file to an Uno with avrdude;
+* ``stickslip status``    version, status and parameters of a board (``--port`` or ``--sim``);
+* ``stickslip run``       runs an experiment file (set-point schedule) and records it.
+
+Exit codes: 0 done, 1 the board, the link or a tool failed, 2 bad arguments,
+parameters or experiment file (nothing was run), 130 interrupted (Ctrl-C).
+Errors go to stderr.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--n-dof", type=int, default=15, help="dsn: lumped inertias (default 15)")
     s.add_argument("--out", type=Path, default=Path("out/simulate"),
                    help="output prefix (default out/simulate)")
+    _board_parsers(sub)
     return ap
 
 
@@ -120,6 +128,10 @@ def _plot(rec: dict, result: dict, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command != "simulate":
+        from . import board_cli
+
+        return board_cli.run_command(args)
     try:
         result = simulate(args)
     except ParameterError as e:
@@ -129,6 +141,46 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{k:18} {result[k]:.4g}")
     print(f"wrote {args.out.with_suffix('.png')}, .npz, .json")
     return 0
+
+
+def _board_parsers(sub: argparse._SubParsersAction) -> None:
+    f = sub.add_parser("flash", help="write a firmware hex file to an Uno (avrdude)",
+                       description="Flash the rig firmware with avrdude "
+                                   "(-p m328p -c arduino -b 115200 -D). The command is printed "
+                                   "before it runs.")
+    f.add_argument("--port", required=True, help="serial port of the Uno, e.g. /dev/ttyACM0")
+    f.add_argument("--hex", type=Path, default=Path("out/firmware/rig.hex"),
+                   help="Intel hex file (default out/firmware/rig.hex, from make firmware)")
+    f.add_argument("--dry-run", action="store_true", help="print the command, do not run it")
+
+    st = sub.add_parser("status", help="version, status and parameters of a board",
+                        description="Connect to a board (real port or the simulated board), "
+                                    "check the protocol version and print its version, "
+                                    "status flags, counters and parameters.")
+    _add_board_args(st)
+    st.add_argument("--json", action="store_true", help="print one JSON object")
+
+    r = sub.add_parser("run", help="run an experiment file and record the telemetry",
+                       description="Run a set-point schedule (TOML or JSON: rate_hz, optional "
+                                   "mode, flush_interval_s, [params], and [[steps]] with "
+                                   "duration_s, speed_rpm or duty, force_n) and write a "
+                                   "recording directory (header.json, data.csv, events.jsonl, "
+                                   "footer.json). The file is validated completely before "
+                                   "anything runs.")
+    r.add_argument("experiment", type=Path, help="experiment file (.toml or .json)")
+    _add_board_args(r)
+    r.add_argument("--out", type=Path, default=None,
+                   help="recording directory (default out/runs/<file stem>-<UTC time>)")
+    r.add_argument("--check", action="store_true",
+                   help="only validate the file (no board needed)")
+
+
+def _add_board_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--port", help="serial port of the board, e.g. /dev/ttyACM0")
+    g.add_argument("--sim", action="store_true",
+                   help="start the simulated board (out/bin/simboard running out/firmware/rig.elf)")
+    p.add_argument("--timeout", type=float, default=0.5, help="reply timeout, s (default 0.5)")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,367 @@
+#include <string.h>
+
+#include <avr/wdt.h>
+
+#include "cobs.h"
+#include "config.h"
+#include "control.h"
+#include "crc16.h"
+#include "motor.h"
+#include "params.h"
+#include "protocol.h"
+#include "protocol_io.h"
+#include "safety.h"
+#include "state.h"
+#include "timebase.h"
+#include "uart.h"
+
+static uint8_t rx_frame[FW_MAX_FRAME];
+static uint8_t rx_len;
+static uint8_t rx_overlong;
+
+/* COBS, streaming: packets are shorter than 254 bytes, so a block ends only
+ * at a zero byte, and the frame is exactly n + 6 bytes long. */
+#define COBS_PUT(b)                    \
+    do {                               \
+        uint8_t b_ = (b);              \
+        if (b_ == 0) {                 \
+            ring[code_at] = code;      \
+            code_at = at++;            \
+            code = 1;                  \
+        } else {                       \
+            ring[at++] = b_;           \
+            code++;                    \
+        }                              \
+    } while (0)
+
+uint8_t proto_queue(uint8_t id, uint8_t seq, const void *payload, uint8_t n, uint8_t reserve)
+{
+    uint8_t *ring = (uint8_t *)uart_tx_ring;
+    const uint8_t *p = payload;
+    uint8_t code_at, at, code = 1;
+    uint16_t crc;
+    if (uart_tx_free() < (uint16_t)n + 6u + reserve) {
+        return 0;
+    }
+    code_at = uart_tx_head();
+    at = (uint8_t)(code_at + 1u);
+    crc = crc16_byte(CRC16_INIT, id);
+    COBS_PUT(id);
+    crc = crc16_byte(crc, seq);
+    COBS_PUT(seq);
+    while (n--) {
+        uint8_t b = *p++;
+        crc = crc16_byte(crc, b);
+        COBS_PUT(b);
+    }
+    COBS_PUT((uint8_t)crc);
+    COBS_PUT((uint8_t)(crc >> 8));
+    ring[code_at] = code;
+    ring[at++] = 0;
+    uart_tx_commit(at);
+    return 1;
+}
+
+/* Replies wait for room in the TX ring (telemetry leaves a reserve). */
+static void send(uint8_t id, uint8_t seq, const void *payload, uint8_t n)
+{
+    while (!proto_queue(id, seq, payload, n, 0)) {
+        wdt_reset();
+    }
+}
+
+static void ack(uint8_t cmd, uint8_t seq, const void *reply, uint8_t n)
+{
+    uint8_t buf[1 + sizeof(fw_status)];
+    buf[0] = cmd;
+    memcpy(buf + 1, reply, n);
+    send(FW_MSG_ACK, seq, buf, (uint8_t)(n + 1u));
+}
+
+static void nack(uint8_t cmd, uint8_t seq, uint8_t err, uint8_t field, float lo, float hi)
+{
+    fw_nack m;
+    m.cmd = cmd;
+    m.error = err;
+    m.field = field;
+    m.lo = lo;
+    m.hi = hi;
+    send(FW_MSG_NACK, seq, &m, sizeof m);
+}
+
+static float get_f32(const uint8_t *p)
+{
+    float v;
+    memcpy(&v, p, sizeof v);
+    return v;
+}
+
+static uint8_t in_range(float v, float lo, float hi)
+{
+    return v >= lo && v <= hi; /* NaN fails */
+}
+
+static uint8_t motor_active(void)
+{
+    return g.duty != 0 || g.duty_cmd != 0 || g.speed_loop || g.force_loop;
+}
+
+/* expected payload length of each command, 0xFF: unknown id */
+static uint8_t cmd_len(uint8_t id)
+{
+    switch (id) {
+    case FW_CMD_PING: case FW_CMD_VERSION: case FW_CMD_SAVE_PARAMS: case FW_CMD_CAL_TARE:
+    case FW_CMD_STATUS: case FW_CMD_STOP:
+        return 0;
+    case FW_CMD_SET_MODE: case FW_CMD_GET_PARAM:
+        return 1;
+    case FW_CMD_SET_DUTY:
+        return 2;
+    case FW_CMD_STREAM:
+        return sizeof(fw_stream);
+    case FW_CMD_SET_SPEED: case FW_CMD_SET_FORCE: case FW_CMD_CAL_GAIN:
+        return 4;
+    case FW_CMD_SET_PARAM:
+        return sizeof(fw_param_value);
+    default:
+        return 0xFF;
+    }
+}
+
+static void dispatch(uint8_t id, uint8_t seq, const uint8_t *pl, uint8_t n, uint32_t now_ms)
+{
+    uint8_t want = cmd_len(id);
+    if (want == 0xFF) {
+        nack(id, seq, FW_E_UNKNOWN_CMD, 0, 0.0f, 0.0f);
+        return;
+    }
+    safety_host_alive(now_ms);
+    if (n != want) {
+        nack(id, seq, FW_E_BAD_LENGTH, 0, (float)want, (float)want);
+        return;
+    }
+    switch (id) {
+    case FW_CMD_PING:
+        ack(id, seq, NULL, 0);
+        break;
+    case FW_CMD_VERSION: {
+        fw_version v;
+        v.protocol = FW_PROTOCOL_VERSION;
+        v.fw_major = FW_VERSION_MAJOR;
+        v.fw_minor = FW_VERSION_MINOR;
+        v.mode = g.mode;
+        v.build_id = FW_BUILD_ID;
+        v.reset_cause = g.reset_cause;
+        v.n_params = FW_PARAM_COUNT;
+        ack(id, seq, &v, sizeof v);
+        break;
+    }
+    case FW_CMD_SET_MODE:
+        if (pl[0] > FW_MODE_RIG) { /* HIL mode: issue 4, not in this build */
+            nack(id, seq, FW_E_RANGE, 0, 0.0f, (float)FW_MODE_RIG);
+            break;
+        }
+        if (pl[0] == FW_MODE_IDLE) {
+            control_all_off();
+            safety_clear();
+        }
+        g.mode = pl[0];
+        safety_clear_timeout();
+        ack(id, seq, &g.mode, 1);
+        break;
+    case FW_CMD_SET_DUTY: {
+        int16_t d;
+        memcpy(&d, pl, 2);
+        if (d < -32767) {
+            nack(id, seq, FW_E_RANGE, 0, -32767.0f, 32767.0f);
+        } else if (g.mode != FW_MODE_RIG || (g.flags & FW_F_OVERSPEED)) {
+            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
+        } else {
+            g.speed_loop = 0;
+            g.speed_sp = 0.0f;
+            g.duty_cmd = d;
+            g.duty = motor_set(d);
+            safety_clear_timeout();
+            ack(id, seq, &g.duty, 2);
+        }
+        break;
+    }
+    case FW_CMD_SET_SPEED: {
+        float v = get_f32(pl);
+        float lim = P(OVERSPEED_RPM);
+        if (!in_range(v, -lim, lim)) {
+            nack(id, seq, FW_E_RANGE, 0, -lim, lim);
+        } else if (g.mode != FW_MODE_RIG || (g.flags & FW_F_OVERSPEED)) {
+            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
+        } else {
+            control_start_speed(v);
+            safety_clear_timeout();
+            ack(id, seq, &g.speed_sp, 4);
+        }
+        break;
+    }
+    case FW_CMD_SET_FORCE: {
+        float v = get_f32(pl);
+        float lim = P(MAX_FORCE);
+        if (!in_range(v, 0.0f, lim)) {
+            nack(id, seq, FW_E_RANGE, 0, 0.0f, lim);
+        } else if (g.mode != FW_MODE_RIG || (g.flags & FW_F_OVERSPEED)) {
+            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
+        } else {
+            control_start_force(v);
+            safety_clear_timeout();
+            ack(id, seq, &g.force_sp, 4);
+        }
+        break;
+    }
+    case FW_CMD_STREAM: {
+        fw_stream s;
+        memcpy(&s, pl, sizeof s);
+        if (s.on > 1) {
+            nack(id, seq, FW_E_RANGE, 0, 0.0f, 1.0f);
+        } else if (s.on && (s.rate_hz < 1 || s.rate_hz > CONTROL_RATE_HZ ||
+                            CONTROL_RATE_HZ % s.rate_hz != 0)) {
+            /* must divide the control rate: 1, 2, 4, 5, 8, 10, ... 500, 1000 */
+            nack(id, seq, FW_E_RANGE, 1, 1.0f, (float)CONTROL_RATE_HZ);
+        } else {
+            g.streaming = s.on;
+            if (s.on) {
+                g.stream_div = (uint16_t)(CONTROL_RATE_HZ / s.rate_hz);
+                g.stream_cnt = 0;
+            } else {
+                s.rate_hz = 0;
+            }
+            ack(id, seq, &s, sizeof s);
+        }
+        break;
+    }
+    case FW_CMD_GET_PARAM:
+    case FW_CMD_SET_PARAM: {
+        fw_param_value pv;
+        pv.id = pl[0];
+        if (pv.id >= FW_PARAM_COUNT) {
+            nack(id, seq, FW_E_UNKNOWN_PARAM, pv.id, 0.0f, (float)(FW_PARAM_COUNT - 1));
+            break;
+        }
+        if (id == FW_CMD_SET_PARAM) {
+            float lo, hi;
+            float v = get_f32(pl + 1);
+            if (params_set(pv.id, v) != 0) {
+                params_range(pv.id, &lo, &hi);
+                nack(id, seq, FW_E_RANGE, pv.id, lo, hi);
+                break;
+            }
+        }
+        pv.value = g_param[pv.id];
+        ack(id, seq, &pv, sizeof pv);
+        break;
+    }
+    case FW_CMD_SAVE_PARAMS:
+        if (motor_active()) {
+            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f); /* EEPROM writes stall the loop */
+        } else if (params_save() != 0) {
+            nack(id, seq, FW_E_EEPROM, 0, 0.0f, 0.0f);
+        } else {
+            g.flags &= (uint16_t)~FW_F_EEPROM_DEFAULTS;
+            ack(id, seq, NULL, 0);
+        }
+        break;
+    case FW_CMD_CAL_TARE: {
+        float lo, hi;
+        float m = control_adc_mean();
+        if (params_set(FW_P_FORCE_OFFSET, m) != 0) {
+            params_range(FW_P_FORCE_OFFSET, &lo, &hi);
+            nack(id, seq, FW_E_RANGE, FW_P_FORCE_OFFSET, lo, hi);
+        } else {
+            ack(id, seq, &g_param[FW_P_FORCE_OFFSET], 4);
+        }
+        break;
+    }
+    case FW_CMD_CAL_GAIN: {
+        float load = get_f32(pl);
+        float d = control_adc_mean() - P(FORCE_OFFSET);
+        float lo, hi;
+        params_range(FW_P_FORCE_GAIN, &lo, &hi);
+        if (!(d >= 1.0f)) {
+            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f); /* no load seen above the tare */
+        } else if (!in_range(load, lo * d, hi * d)) {
+            nack(id, seq, FW_E_RANGE, 0, lo * d, hi * d);
+        } else {
+            g_param[FW_P_FORCE_GAIN] = load / d;
+            ack(id, seq, &g_param[FW_P_FORCE_GAIN], 4);
+        }
+        break;
+    }
+    case FW_CMD_STATUS: {
+        fw_status s;
+        s.flags = state_flags();
+        s.mode = g.mode;
+        s.reset_cause = g.reset_cause;
+        s.uptime_ms = now_ms;
+        s.steps = g.steps;
+        s.overruns = g.overruns;
+        s.rx_errors = g.rx_errors;
+        s.tx_dropped = g.tx_dropped;
+        s.worst_step_cycles = g.worst_step_cycles;
+        s.speed_setpoint_rpm = g.speed_sp;
+        s.force_setpoint_n = g.force_sp;
+        ack(id, seq, &s, sizeof s);
+        break;
+    }
+    case FW_CMD_STOP:
+        control_all_off();
+        safety_clear();
+        ack(id, seq, NULL, 0);
+        break;
+    default:
+        break;
+    }
+}
+
+static void handle_frame(uint32_t now_ms)
+{
+    uint8_t pkt[FW_MAX_PACKET];
+    int16_t n;
+    uint16_t crc;
+    if (rx_overlong) {
+        g.rx_errors++;
+        nack(0, 0, FW_E_BAD_FRAME, 0, 0.0f, 0.0f);
+        return;
+    }
+    n = cobs_decode(rx_frame, rx_len, pkt, sizeof pkt);
+    if (n < 4) {
+        g.rx_errors++;
+        nack(0, 0, FW_E_BAD_FRAME, 0, 0.0f, 0.0f);
+        return;
+    }
+    crc = crc16_update(CRC16_INIT, pkt, (uint8_t)(n - 2));
+    if (pkt[n - 2] != (uint8_t)crc || pkt[n - 1] != (uint8_t)(crc >> 8)) {
+        g.rx_errors++;
+        nack(0, 0, FW_E_BAD_CRC, 0, 0.0f, 0.0f);
+        return;
+    }
+    dispatch(pkt[0], pkt[1], pkt + 2, (uint8_t)(n - 4), now_ms);
+}
+
+void proto_poll(uint32_t now_ms)
+{
+    uint8_t c;
+    /* at most one frame per call: the control tick is checked in between */
+    while (uart_getc(&c)) {
+        if (c == 0) {
+            uint8_t had = rx_len || rx_overlong;
+            if (had) {
+                handle_frame(now_ms);
+            }
+            rx_len = 0;
+            rx_overlong = 0;
+            if (had) {
+                return;
+            }
+        } else if (rx_len < sizeof rx_frame) {
+            rx_frame[rx_len++] = c;
+        } else {
+            rx_overlong = 1;
+        }
+    }
+}

@@ -1,0 +1,213 @@
+"""Experiment files: a set-point schedule for ``stickslip run``.
+
+TOML (or JSON with the same structure)::
+
+    rate_hz = 1000            # telemetry rate, integer 1..1000 (the board accepts
+                              # divisors of its control rate)
+    mode = "rig"              # optional, default "rig"
+    flush_interval_s = 0.2    # optional: recording flush interval, 0.01..10 s
+    [params]                  # optional: board parameters, names and ranges from protocol.h
+    SPEED_KP = 0.004
+    [[steps]]                 # one or more
+    duration_s = 5.0          # > 0
+    speed_rpm = 55.0          # the speed PI set-point, RPM ...
+    force_n = 7.5             # brake normal force, N, >= 0
+    [[steps]]
+    duration_s = 3.0
+    duty = 0.4                # ... or open-loop duty -1..1 (exactly one of the two)
+    force_n = 0.0
+
+Every error names the field, the value and what is allowed; they are all
+reported at once (:class:`ExperimentError`), before anything runs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import protocol as P
+
+MAX_DURATION_S = 7 * 24 * 3600.0
+
+
+class ExperimentError(ValueError):
+    def __init__(self, source: str, problems: list[str]) -> None:
+        self.source = source
+        self.problems = problems
+        super().__init__(f"{source}: " + ("; ".join(problems) if len(problems) == 1 else
+                                          "\n  " + "\n  ".join(problems)))
+
+
+@dataclass
+class Step:
+    duration_s: float
+    force_n: float
+    speed_rpm: float | None = None
+    duty: float | None = None
+
+    def describe(self) -> str:
+        drive = f"{self.speed_rpm:g} RPM" if self.speed_rpm is not None else f"duty {self.duty:g}"
+        return f"{drive}, {self.force_n:g} N for {self.duration_s:g} s"
+
+
+@dataclass
+class Experiment:
+    rate_hz: int
+    steps: list[Step]
+    mode: str = "rig"
+    flush_interval_s: float = 0.2
+    params: dict[str, float] = field(default_factory=dict)
+    source: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        return sum(s.duration_s for s in self.steps)
+
+    def as_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["steps"] = [{k: v for k, v in s.items() if v is not None} for s in d["steps"]]
+        return d
+
+    def check_against_board(self, board_params: dict[str, float]) -> None:
+        """Set-points against the board's limits (OVERSPEED_RPM, MAX_FORCE), with
+        the file's own params applied first. ExperimentError before anything runs."""
+        eff = dict(board_params)
+        eff.update(self.params)
+        problems = []
+        osp = eff.get("OVERSPEED_RPM")
+        fmax = eff.get("MAX_FORCE")
+        for i, s in enumerate(self.steps):
+            if osp is not None and s.speed_rpm is not None and abs(s.speed_rpm) >= osp:
+                problems.append(f"steps[{i}].speed_rpm = {s.speed_rpm:g}: allowed |speed| < "
+                                f"OVERSPEED_RPM = {osp:g} RPM (the board's over-speed cutoff)")
+            if fmax is not None and s.force_n > fmax:
+                problems.append(f"steps[{i}].force_n = {s.force_n:g}: allowed 0 .. "
+                                f"MAX_FORCE = {fmax:g} N")
+        if problems:
+            raise ExperimentError(self.source, problems)
+
+
+def _num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def parse(doc: Any, source: str = "<experiment>") -> Experiment:
+    """Validate a parsed document (dict) into an :class:`Experiment`."""
+    problems: list[str] = []
+    if not isinstance(doc, dict):
+        raise ExperimentError(source, [f"the document is a {type(doc).__name__}, allowed: a table"])
+    known = {"rate_hz", "mode", "flush_interval_s", "params", "steps"}
+    for k in doc:
+        if k not in known:
+            problems.append(f"{k} = {doc[k]!r}: unknown field; allowed: {', '.join(sorted(known))}")
+
+    rate = doc.get("rate_hz")
+    if rate is None:
+        problems.append("rate_hz is missing: allowed an integer 1..1000 (telemetry frames/s)")
+    elif not (isinstance(rate, int) and not isinstance(rate, bool)) or not 1 <= rate <= 1000:
+        problems.append(f"rate_hz = {rate!r}: allowed an integer 1..1000")
+
+    mode = doc.get("mode", "rig")
+    modes = [n[len("FW_MODE_"):].lower() for n, _ in sorted(P.MODE.items(), key=lambda kv: kv[1])]
+    if not isinstance(mode, str) or mode.lower() not in modes:
+        problems.append(f"mode = {mode!r}: allowed one of {', '.join(modes)}")
+
+    fl = doc.get("flush_interval_s", 0.2)
+    if not _num(fl) or not 0.01 <= fl <= 10:
+        problems.append(f"flush_interval_s = {fl!r}: allowed a number 0.01..10")
+
+    params: dict[str, float] = {}
+    praw = doc.get("params", {})
+    if not isinstance(praw, dict):
+        problems.append(f"params = {praw!r}: allowed a table of parameter = value")
+        praw = {}
+    for name, v in praw.items():
+        key = str(name).upper()
+        if key not in P.PARAM_BY_NAME:
+            problems.append(f"params.{name} = {v!r}: unknown parameter; allowed: "
+                            f"{', '.join(P.PARAM_BY_NAME)}")
+            continue
+        info = P.PARAM_BY_NAME[key]
+        if not _num(v):
+            problems.append(f"params.{name} = {v!r}: allowed a number {info.lo:g}..{info.hi:g} "
+                            f"{info.unit}")
+            continue
+        try:
+            info.check(v)
+        except ValueError:
+            problems.append(f"params.{name} = {v!r}: allowed {info.lo:g}..{info.hi:g} {info.unit}")
+            continue
+        params[key] = float(v)
+
+    steps: list[Step] = []
+    sraw = doc.get("steps")
+    if sraw is None:
+        problems.append("steps is missing: allowed a list of one or more steps "
+                        "(duration_s, speed_rpm or duty, force_n)")
+        sraw = []
+    elif not isinstance(sraw, list) or not sraw:
+        problems.append(f"steps = {sraw!r}: allowed a non-empty list of steps")
+        sraw = []
+    step_keys = {"duration_s", "speed_rpm", "duty", "force_n"}
+    for i, s in enumerate(sraw):
+        where = f"steps[{i}]"
+        if not isinstance(s, dict):
+            problems.append(f"{where} = {s!r}: allowed a table (duration_s, speed_rpm or duty, "
+                            "force_n)")
+            continue
+        bad = False
+        for k in s:
+            if k not in step_keys:
+                problems.append(f"{where}.{k} = {s[k]!r}: unknown field; allowed: "
+                                f"{', '.join(sorted(step_keys))}")
+                bad = True
+        d = s.get("duration_s")
+        if d is None or not _num(d) or not 0 < d <= MAX_DURATION_S:
+            problems.append(f"{where}.duration_s = {d!r}: allowed a number > 0 and <= "
+                            f"{MAX_DURATION_S:g} s")
+            bad = True
+        f = s.get("force_n")
+        if f is None or not _num(f) or f < 0:
+            problems.append(f"{where}.force_n = {f!r}: allowed a number >= 0 (N)")
+            bad = True
+        sp, du = s.get("speed_rpm"), s.get("duty")
+        if (sp is None) == (du is None):
+            problems.append(f"{where}: speed_rpm = {sp!r}, duty = {du!r}: allowed exactly one "
+                            "of speed_rpm (RPM) or duty (-1..1)")
+            bad = True
+        elif sp is not None and not _num(sp):
+            problems.append(f"{where}.speed_rpm = {sp!r}: allowed a finite number (RPM)")
+            bad = True
+        elif du is not None and (not _num(du) or not -1 <= du <= 1):
+            problems.append(f"{where}.duty = {du!r}: allowed a number -1..1")
+            bad = True
+        if not bad:
+            steps.append(Step(float(d), float(f), None if sp is None else float(sp),
+                              None if du is None else float(du)))
+    if problems:
+        raise ExperimentError(source, problems)
+    return Experiment(int(rate), steps, mode.lower(), float(fl), params, source)
+
+
+def load(path: str | Path) -> Experiment:
+    """Read and validate an experiment file (.toml or .json)."""
+    p = Path(path)
+    src = str(p)
+    try:
+        text = p.read_bytes()
+    except OSError as exc:
+        raise ExperimentError(src, [f"cannot read the file: {exc.strerror or exc}"]) from None
+    try:
+        if p.suffix.lower() == ".json":
+            doc = json.loads(text)
+        else:
+            doc = tomllib.loads(text.decode())
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        kind = "JSON" if p.suffix.lower() == ".json" else "TOML"
+        raise ExperimentError(src, [f"not valid {kind}: {exc}"]) from None
+    return parse(doc, src)

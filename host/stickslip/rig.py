@@ -1,0 +1,406 @@
+"""Rig client: the board's commands as Python calls.
+
+>>> with Rig("/dev/ttyACM0") as rig:          # or the pty of the simulated board
+...     rig.set_mode("rig"); rig.set_speed_rpm(55); rig.set_force(7.5)
+...     tel = rig.stream(1000, duration_s=5)   # numpy arrays, units, lost-frame counts
+...     rig.stop()
+
+Firmware NACKs raise :class:`FirmwareError` (code name, field, allowed range);
+a board speaking another protocol version raises :class:`ProtocolVersionError`
+at connect. Leaving the ``with`` block stops the motor (FW_CMD_STOP), stops
+streaming and closes the port.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from . import protocol as P
+from .link import Link, LinkError, LinkTimeout, Reply
+
+L = P.lib
+
+#: Units of the fw_telemetry fields (protocol.h states them in comments only;
+#: the import fails if the struct gains or loses a field without this table).
+TELEMETRY_UNITS: dict[str, str] = {
+    "step": "control steps",
+    "t_us": "us",
+    "count_motor": "encoder counts (x4)",
+    "count_rotor": "encoder counts (x4)",
+    "w_motor": "rad/s",
+    "w_rotor": "rad/s",
+    "force": "N",
+    "duty": "q15 (32767 = 1)",
+    "servo_us": "us",
+    "flags": "fw_flag bits",
+}
+if list(TELEMETRY_UNITS) != P.fields("fw_telemetry"):  # pragma: no cover - header changed
+    raise ImportError("rig.TELEMETRY_UNITS does not match fw_telemetry in protocol.h: "
+                      f"{P.fields('fw_telemetry')}")
+
+Q15 = 32767
+
+
+class FirmwareError(RuntimeError):
+    """The board refused a command (FW_MSG_NACK)."""
+
+    def __init__(self, cmd: int, error: int, field: int = 0, lo: float = 0.0,
+                 hi: float = 0.0) -> None:
+        self.cmd = int(cmd)
+        self.cmd_name = P.name_of(P.CMD_NAME, cmd, "command")
+        self.error = int(error)
+        self.code = P.name_of(P.ERROR_NAME, error, "fw_error")   #: e.g. "FW_E_RANGE"
+        self.field = int(field)
+        self.field_name: str | None = None
+        if self.cmd in (L.FW_CMD_GET_PARAM, L.FW_CMD_SET_PARAM) and field in P.PARAM_BY_ID:
+            self.field_name = P.PARAM_BY_ID[field].name
+        self.lo, self.hi = float(lo), float(hi)
+        what = f"field {self.field}" + (f" ({self.field_name})" if self.field_name else "")
+        msg = f"{self.cmd_name} rejected by the board: {self.code}, {what}"
+        if self.error == L.FW_E_RANGE:
+            msg += f", allowed {self.lo:g} .. {self.hi:g}"
+        super().__init__(msg)
+
+    @classmethod
+    def from_reply(cls, rep: Reply) -> "FirmwareError":
+        try:
+            n = P.unpack("fw_nack", rep.payload)
+        except P.FrameError:
+            return cls(rep.cmd, 0)
+        return cls(n["cmd"], n["error"], n["field"], n["lo"], n["hi"])
+
+
+class ProtocolVersionError(RuntimeError):
+    """The board speaks another protocol version than this host package."""
+
+
+class ProtocolError(RuntimeError):
+    """A reply that does not fit the command (wrong id or length)."""
+
+
+def _scalar(ctype: str, data: bytes) -> Any:
+    """One C scalar from its little-endian bytes, via ffi (no hand-written format)."""
+    n = P.ffi.sizeof(ctype)
+    if len(data) != n:
+        raise ProtocolError(f"reply of {len(data)} bytes, expected one {ctype} ({n} bytes)")
+    p = P.ffi.new(f"{ctype} *")
+    P.ffi.memmove(p, data, n)
+    return p[0]
+
+
+def _scalar_bytes(ctype: str, value: Any) -> bytes:
+    p = P.ffi.new(f"{ctype} *", value)
+    return bytes(P.ffi.buffer(p))
+
+
+def _finite(name: str, value: float) -> float:
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} = {value!r} is not a finite number")
+    return v
+
+
+def mode_value(mode: int | str) -> int:
+    if isinstance(mode, str):
+        key = mode.strip().upper()
+        for cand in (key, "FW_MODE_" + key):
+            if cand in P.MODE:
+                return P.MODE[cand]
+        allowed = ", ".join(n[8:].lower() for n, _ in sorted(P.MODE.items(), key=lambda kv: kv[1]))
+        raise ValueError(f"mode {mode!r} is not one of: {allowed}")
+    return int(mode)
+
+
+@dataclass
+class Telemetry:
+    """Telemetry of one stream: ``data`` is a structured array (fw_telemetry fields),
+    ``t`` the board time in seconds (t_us unwrapped, from the first frame)."""
+
+    data: np.ndarray
+    rate_hz: int
+    lost: dict[str, int] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=lambda: dict(TELEMETRY_UNITS))
+
+    @property
+    def t(self) -> np.ndarray:
+        return unwrap_u32(self.data["t_us"]) * 1e-6
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.t if name == "t" else self.data[name]
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        d = {"t": self.t}
+        d.update({n: self.data[n].copy() for n in self.data.dtype.names})
+        return d
+
+
+def unwrap_u32(x: np.ndarray) -> np.ndarray:
+    """uint32 counter -> int64 without wraps, starting at its first value."""
+    x = np.asarray(x, dtype=np.int64)
+    if x.size == 0:
+        return x
+    d = np.diff(x) % (1 << 32)
+    return np.concatenate([[0], np.cumsum(d)]) + x[0]
+
+
+def step_losses(steps: np.ndarray) -> dict[str, int]:
+    """Frames missing from a stream by its step counter.
+
+    The stride (control steps per frame) is the smallest step increment seen;
+    every larger increment d counts d / stride - 1 lost frames (rounded up).
+    ``irregular`` counts increments that are not a multiple of the stride.
+    """
+    s = unwrap_u32(steps)
+    if s.size < 2:
+        return {"stride": 0, "step_lost": 0, "irregular": 0}
+    d = np.diff(s)
+    pos = d[d > 0]
+    if pos.size == 0:
+        return {"stride": 0, "step_lost": 0, "irregular": int(d.size)}
+    stride = int(pos.min())
+    lost = int(np.sum(np.ceil(pos / stride) - 1))
+    irregular = int(np.sum(pos % stride != 0) + np.sum(d <= 0))
+    return {"stride": stride, "step_lost": lost, "irregular": irregular}
+
+
+class Rig:
+    """Client of one board. ``Rig(port)`` opens and connects (version check)."""
+
+    def __init__(self, port: str | Any, *, timeout: float = 0.5, boot_timeout: float = 3.0,
+                 connect: bool = True, link: Link | None = None) -> None:
+        self.link = link if link is not None else Link(port, timeout=timeout)
+        self.port = self.link.port
+        self.info: dict[str, Any] = {}
+        self._stream_rate = 0
+        self._stream_t0_stats: dict[str, int] = {}
+        if connect:
+            try:
+                self.connect(boot_timeout)
+            except BaseException:
+                self.link.close()
+                raise
+
+    # ---- plumbing ----------------------------------------------------------------
+
+    def command(self, cmd: int, payload: bytes = b"", timeout: float | None = None) -> bytes:
+        """Send a command, return the ACK's reply payload; NACK -> FirmwareError."""
+        rep = self.link.request(cmd, payload, timeout)
+        if not rep.ok:
+            raise FirmwareError.from_reply(rep)
+        if rep.cmd != cmd:
+            raise ProtocolError(f"ACK for {P.name_of(P.CMD_NAME, rep.cmd, 'command')} in reply "
+                                f"to {P.name_of(P.CMD_NAME, cmd, 'command')}")
+        return rep.payload
+
+    def connect(self, boot_timeout: float = 3.0) -> dict[str, Any]:
+        """Ping until the board answers (a real Uno resets when the port opens and
+        its bootloader takes ~1-2 s), then check the protocol version."""
+        deadline = time.monotonic() + boot_timeout
+        while True:
+            try:
+                self.ping(timeout=min(0.3, self.link.timeout))
+                break
+            except LinkTimeout:
+                if time.monotonic() >= deadline:
+                    raise LinkTimeout(f"no answer from a board on {self.port} within "
+                                      f"{boot_timeout:g} s") from None
+        v = self.version()
+        if v["protocol"] != P.PROTOCOL_VERSION:
+            raise ProtocolVersionError(
+                f"the board on {self.port} speaks protocol version {v['protocol']} (firmware "
+                f"{v['fw_major']}.{v['fw_minor']}, build {v['build_id']:08x}); this host "
+                f"package speaks version {P.PROTOCOL_VERSION}: flash a matching firmware "
+                f"(stickslip flash) or install a matching host package")
+        if v["n_params"] != len(P.PARAMS):
+            raise ProtocolVersionError(
+                f"the board has {v['n_params']} parameters, protocol.h {len(P.PARAMS)}")
+        self.info = v
+        return v
+
+    def close(self) -> None:
+        self.link.close()
+
+    def __enter__(self) -> "Rig":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        try:
+            if self.link.alive:
+                if self._stream_rate:
+                    self.stop_stream()
+                self.stop()
+        except (LinkError, FirmwareError, ProtocolError):
+            pass
+        finally:
+            self.close()
+
+    # ---- commands -------------------------------------------------------------------
+
+    def ping(self, timeout: float | None = None) -> float:
+        """Round-trip time, seconds."""
+        t0 = time.monotonic()
+        self.command(L.FW_CMD_PING, timeout=timeout)
+        return time.monotonic() - t0
+
+    def version(self) -> dict[str, Any]:
+        v = P.unpack("fw_version", self.command(L.FW_CMD_VERSION))
+        v["mode_name"] = P.name_of(P.MODE_NAME, v["mode"], "fw_mode")
+        v["reset_names"] = P.flag_names(v["reset_cause"], P.RESET)
+        return v
+
+    def status(self) -> dict[str, Any]:
+        s = P.unpack("fw_status", self.command(L.FW_CMD_STATUS))
+        s["flag_names"] = P.flag_names(s["flags"])
+        s["mode_name"] = P.name_of(P.MODE_NAME, s["mode"], "fw_mode")
+        s["reset_names"] = P.flag_names(s["reset_cause"], P.RESET)
+        return s
+
+    def set_mode(self, mode: int | str) -> int:
+        m = mode_value(mode)
+        return int(_scalar("uint8_t", self.command(L.FW_CMD_SET_MODE, _scalar_bytes("uint8_t", m))))
+
+    def set_duty(self, duty: float) -> float:
+        """Open-loop duty, -1..1 (sent as q15); returns the applied duty."""
+        d = _finite("duty", duty)
+        if not -1.0 <= d <= 1.0:
+            raise ValueError(f"duty = {duty!r} is out of range [-1, 1]")
+        q = int(round(d * Q15))
+        got = _scalar("int16_t", self.command(L.FW_CMD_SET_DUTY, _scalar_bytes("int16_t", q)))
+        return got / Q15
+
+    def set_speed_rpm(self, rpm: float) -> float:
+        v = _finite("speed_rpm", rpm)
+        return float(_scalar("float", self.command(L.FW_CMD_SET_SPEED, _scalar_bytes("float", v))))
+
+    def set_force(self, force_n: float) -> float:
+        v = _finite("force_n", force_n)
+        return float(_scalar("float", self.command(L.FW_CMD_SET_FORCE, _scalar_bytes("float", v))))
+
+    def stop(self) -> None:
+        """Motor off, brake released, set-points cleared."""
+        self.command(L.FW_CMD_STOP)
+
+    def tare(self) -> float:
+        """Zero the force sensor; returns the new offset, ADC counts."""
+        return float(_scalar("float", self.command(L.FW_CMD_CAL_TARE)))
+
+    def calibrate(self, known_load_n: float) -> float:
+        """Gain from a known load now on the sensor; returns N/count."""
+        v = _finite("known_load_n", known_load_n)
+        return float(_scalar("float", self.command(L.FW_CMD_CAL_GAIN, _scalar_bytes("float", v))))
+
+    # ---- parameters -------------------------------------------------------------------
+
+    def get_param(self, name: str | int) -> float:
+        info = P.param(name)
+        r = P.unpack("fw_param_value",
+                     self.command(L.FW_CMD_GET_PARAM, _scalar_bytes("uint8_t", info.id)))
+        return P._f32(r["value"])
+
+    def set_param(self, name: str | int, value: float, *, check: bool = True) -> float:
+        """Set one parameter; returns the applied value. ``check`` tests the range
+        of protocol.h first (ValueError); the board checks it anyway (FirmwareError)."""
+        info = P.param(name)
+        if check:
+            info.check(value)
+        r = P.unpack("fw_param_value", self.command(
+            L.FW_CMD_SET_PARAM, P.pack("fw_param_value", id=info.id, value=float(value))))
+        return P._f32(r["value"])
+
+    def params(self) -> dict[str, float]:
+        """Every parameter, read from the board."""
+        return {p.name: self.get_param(p.id) for p in P.PARAMS}
+
+    def save_params(self) -> None:
+        """Write parameters and calibration to the board's EEPROM."""
+        self.command(L.FW_CMD_SAVE_PARAMS, timeout=max(2.0, self.link.timeout))
+
+    # ---- streaming ------------------------------------------------------------------
+
+    def start_stream(self, rate_hz: int) -> dict[str, Any]:
+        if not isinstance(rate_hz, (int, np.integer)) or isinstance(rate_hz, bool):
+            raise ValueError(f"rate_hz = {rate_hz!r} must be an integer")
+        self.link.reset_telemetry()
+        self._stream_t0_stats = {"lost": self.link.stats.telemetry_lost,
+                                 "overflow": self.link.stats.telemetry_overflow}
+        r = P.unpack("fw_stream", self.command(L.FW_CMD_STREAM,
+                                               P.pack("fw_stream", on=1, rate_hz=int(rate_hz))))
+        self._stream_rate = int(r["rate_hz"])
+        return r
+
+    def stop_stream(self) -> None:
+        self.command(L.FW_CMD_STREAM, P.pack("fw_stream", on=0, rate_hz=0))
+        self._stream_rate = 0
+
+    def read_stream(self) -> np.ndarray:
+        """Telemetry frames received since the last call (structured array)."""
+        pk = self.link.take_telemetry()
+        good = [p.payload for _, p in pk if len(p.payload) == P.TELEMETRY_SIZE]
+        if len(good) != len(pk):
+            self.link.stats.bad_replies += len(pk) - len(good)
+        return P.telemetry_array(good)
+
+    def stream_losses(self, data: np.ndarray | dict[str, np.ndarray]) -> dict[str, int]:
+        """Lost frames of the current/last stream: seq gaps counted by the link,
+        step-counter gaps in ``data``, host-queue overflows, frames the board
+        flagged FW_F_TX_DROP."""
+        st = self.link.stats
+        out = {"seq_lost": st.telemetry_lost - self._stream_t0_stats.get("lost", 0),
+               "host_overflow": st.telemetry_overflow - self._stream_t0_stats.get("overflow", 0)}
+        out.update(step_losses(data["step"]))
+        out["tx_drop_flagged"] = int(np.sum((data["flags"] & L.FW_F_TX_DROP) != 0))
+        out["lost"] = max(out["seq_lost"], out["step_lost"]) + out["host_overflow"]
+        out["frames"] = int(len(data["step"]))
+        return out
+
+    def stream(self, rate_hz: int, duration_s: float | None = None, *,
+               n_frames: int | None = None, keepalive_s: float = 0.1, timeout_s: float = 60.0,
+               on_chunk: Callable[[np.ndarray], None] | None = None) -> Telemetry:
+        """Stream and return every frame received, until ``duration_s`` seconds of
+        the host clock have passed or ``n_frames`` frames have arrived (the first
+        of the two given; ``timeout_s`` bounds the wait for frames).
+
+        The host pings every ``keepalive_s`` so the board's host-silence timeout
+        does not trip. Losses are counted (``Telemetry.lost``), never filled in.
+        """
+        if duration_s is None and n_frames is None:
+            raise ValueError("give duration_s or n_frames")
+        applied = self.start_stream(rate_hz)
+        chunks: list[np.ndarray] = []
+        got = 0
+
+        def take() -> None:
+            nonlocal got
+            c = self.read_stream()
+            if len(c):
+                chunks.append(c)
+                got += len(c)
+                if on_chunk:
+                    on_chunk(c)
+
+        try:
+            t0 = time.monotonic()
+            t_end = t0 + (float(duration_s) if duration_s is not None else float(timeout_s))
+            while True:
+                now = time.monotonic()
+                if now >= t_end or (n_frames is not None and got >= n_frames):
+                    break
+                time.sleep(min(keepalive_s, t_end - now, 0.02 if n_frames else keepalive_s))
+                self.ping()
+                take()
+        finally:
+            if self.link.alive:
+                self.stop_stream()
+        take()
+        data = np.concatenate(chunks) if chunks else np.zeros(0, P.TELEMETRY_DTYPE)
+        if n_frames is not None and duration_s is None and len(data) < n_frames:
+            raise LinkTimeout(f"{len(data)} of {n_frames} telemetry frames within {timeout_s:g} s")
+        return Telemetry(data, int(applied["rate_hz"]), self.stream_losses(data))
