@@ -80,15 +80,106 @@ static uint8_t outbuf[OUTBUF_SIZE];
 static size_t out_head, out_tail; /* ring; out_head - out_tail bytes pending */
 static unsigned long long out_dropped;
 
-static void uart_out_cb(struct avr_irq_t *irq, uint32_t value, void *param)
+static void out_put(uint8_t b)
 {
-    (void)irq;
-    (void)param;
     if (out_head - out_tail >= OUTBUF_SIZE) {
         out_dropped++;
         return;
     }
-    outbuf[out_head++ % OUTBUF_SIZE] = (uint8_t)value;
+    outbuf[out_head++ % OUTBUF_SIZE] = b;
+}
+
+/* ---- link fault injection (board -> host) ---------------------------------
+ * A frame is the bytes up to and including a 0x00 delimiter. Frames are
+ * counted (only those whose first byte after the COBS code is --fault-msg, when
+ * given); every --drop-tx-frame-every N-th counted frame is not sent, every
+ * --corrupt-tx-every N-th has one bit flipped in a COBS data byte (never into a
+ * 0x00, so the frame stays one frame and decodes to a packet with one wrong
+ * bit: a CRC error). Deterministic. Each fault is logged on stderr with the
+ * frame as the firmware sent it. */
+
+static unsigned long fault_drop_every, fault_corrupt_every;
+static int fault_msg = -1;
+static int faults_on;
+static uint8_t fbuf[1024];
+static size_t fbuf_len;
+static unsigned long long f_frames, f_counted, f_dropped, f_corrupted;
+
+static void fault_log(const char *what, unsigned long long k)
+{
+    size_t i;
+    fprintf(stderr, "simboard: link fault: %s frame %llu:", what, k);
+    for (i = 0; i < fbuf_len; i++) {
+        fprintf(stderr, "%s%02x", i ? "" : " ", fbuf[i]);
+    }
+    fputc('\n', stderr);
+}
+
+static void fault_frame_end(void)
+{
+    size_t i;
+    int drop = 0, corrupt = 0;
+    f_frames++;
+    /* COBS: fbuf[0] is a code byte; the packet's first byte (its id) follows it
+     * unless the code is 1 (then that byte is 0) */
+    int id = fbuf_len >= 2 && fbuf[0] >= 2 ? fbuf[1] : 0;
+    if (fbuf_len >= 2 && (fault_msg < 0 || id == fault_msg)) {
+        f_counted++;
+        drop = fault_drop_every && f_counted % fault_drop_every == 0;
+        corrupt = !drop && fault_corrupt_every && f_counted % fault_corrupt_every == 0;
+    }
+    if (drop) {
+        f_dropped++;
+        fault_log("dropped", f_counted);
+        fbuf_len = 0;
+        return;
+    }
+    if (corrupt) {
+        /* the data (non-code) byte positions of the COBS block structure */
+        size_t data_pos[sizeof fbuf], n = 0, pos = 0;
+        while (pos < fbuf_len - 1) {
+            size_t code = fbuf[pos];
+            for (i = pos + 1; i < pos + code && i < fbuf_len - 1; i++) {
+                data_pos[n++] = i;
+            }
+            pos += code ? code : 1;
+        }
+        if (n) {
+            size_t at = data_pos[(f_corrupted * 7u) % n];
+            unsigned bit = (unsigned)(f_corrupted % 8u);
+            fault_log("corrupted", f_counted);
+            if ((fbuf[at] ^ (1u << bit)) == 0) {
+                bit = (bit + 1u) % 8u;
+            }
+            fbuf[at] ^= (uint8_t)(1u << bit);
+            f_corrupted++;
+        }
+    }
+    for (i = 0; i < fbuf_len; i++) {
+        out_put(fbuf[i]);
+    }
+    fbuf_len = 0;
+}
+
+static void uart_out_cb(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    if (!faults_on) {
+        out_put((uint8_t)value);
+        return;
+    }
+    if (fbuf_len == sizeof fbuf) { /* not a frame of this protocol: pass it on */
+        size_t i;
+        for (i = 0; i < fbuf_len; i++) {
+            out_put(fbuf[i]);
+        }
+        fbuf_len = 0;
+    }
+    fbuf[fbuf_len++] = (uint8_t)value;
+    if (value == 0) {
+        fault_frame_end();
+    }
 }
 
 static void uart_xon_cb(struct avr_irq_t *irq, uint32_t value, void *param)
@@ -471,6 +562,9 @@ static void usage(FILE *f)
           "  --isr-stats       at exit, print per-vector interrupt counts and cycles on stderr\n"
           "  --pc-histogram F  at exit, write \"byte_address cycles\" per instruction to F (profiling)\n"
           "  --quiet           only errors on stderr\n"
+          "  --drop-tx-frame-every N  link fault: do not send every N-th board frame\n"
+          "  --corrupt-tx-every N     link fault: flip one bit in every N-th board frame\n"
+          "  --fault-msg ID    count only frames of packet id ID for the faults (0x82 telemetry)\n"
 #ifdef HAVE_PLANT
           "  --rig             attach the virtual rig (hil/plant) to the firmware's pins\n"
           "  --effects FILE    real-world effects of the rig (INI, hil/plant/README.md)\n"
@@ -512,6 +606,20 @@ int main(int argc, char **argv)
             pc_hist_path = argv[i];
         } else if (!strcmp(a, "--quiet")) {
             g_quiet = 1;
+        } else if (!strcmp(a, "--drop-tx-frame-every") || !strcmp(a, "--corrupt-tx-every")) {
+            unsigned long v;
+            if (i + 1 >= argc) goto bad;
+            v = strtoul(argv[i + 1], NULL, 0);
+            if (v < 1) goto bad;
+            if (a[2] == 'd') fault_drop_every = v; else fault_corrupt_every = v;
+            faults_on = 1;
+            i++;
+        } else if (!strcmp(a, "--fault-msg")) {
+            unsigned long v;
+            if (++i >= argc) goto bad;
+            v = strtoul(argv[i], NULL, 0);
+            if (v > 255) goto bad;
+            fault_msg = (int)v;
 #ifdef HAVE_PLANT
         } else if (!strcmp(a, "--rig")) {
             g_rig = 1;
@@ -791,6 +899,10 @@ int main(int argc, char **argv)
         fprintf(stderr, "simboard: %s at pc=0x%05lx after %.3f s simulated (%.3f s wall)\n", why,
                 (unsigned long)avr->pc, (double)avr->cycle / (double)avr->frequency,
                 wall_since(&wall0));
+    }
+    if (faults_on) {
+        fprintf(stderr, "simboard: link faults: %llu frames sent by the firmware, %llu counted, "
+                "%llu dropped, %llu corrupted\n", f_frames, f_counted, f_dropped, f_corrupted);
     }
     if (!g_quiet) {
         fprintf(stderr, "simboard: stack peak %u bytes, %ld bytes free; uart bytes dropped %llu\n",

@@ -6,8 +6,10 @@ import argparse
 import contextlib
 import json
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Iterator
@@ -227,6 +229,18 @@ def _run_schedule(rig: Rig, exp: X.Experiment, out: Path, params: dict[str, floa
                 trips[name] += n
         return len(c)
 
+    # Ctrl-C only sets a flag, acted on between two drains: a KeyboardInterrupt
+    # raised anywhere (e.g. between taking frames from the link and recording them)
+    # would lose received frames and count them as lost
+    sigint: list[int] = []
+    own_sigint = threading.current_thread() is threading.main_thread()
+    if own_sigint:
+        old_handler = signal.signal(signal.SIGINT, lambda signum, frame: sigint.append(signum))
+
+    def check_interrupt() -> None:
+        if sigint:
+            raise KeyboardInterrupt
+
     try:
         rig.set_mode(exp.mode)
         rec.event("mode", mode=exp.mode)
@@ -247,6 +261,7 @@ def _run_schedule(rig: Rig, exp: X.Experiment, out: Path, params: dict[str, floa
             rec.event("setpoint", step=i, board_time_s=t0, requested=step.__dict__, applied=got)
             next_print = 0.0
             while True:
+                check_interrupt()
                 el = clock.s - t0
                 if el >= next_print:
                     lost = rig.link.stats.telemetry_lost - rig._stream_t0_stats.get("lost", 0)
@@ -284,7 +299,11 @@ def _run_schedule(rig: Rig, exp: X.Experiment, out: Path, params: dict[str, floa
         summary["losses"] = rig.stream_losses(data)
         summary["flagged_frames"] = trips
         summary["link"] = rig.link.stats.as_dict()
-        rec.close(reason, summary)
+        try:
+            rec.close(reason, summary)
+        finally:
+            if own_sigint:
+                signal.signal(signal.SIGINT, old_handler)
     lo = summary["losses"]
     print(f"{reason}: {lo['frames']} frames, {lo['lost']} lost (seq gaps {lo['seq_lost']}, "
           f"step gaps {lo['step_lost']}), recording {out}", file=sys.stderr)

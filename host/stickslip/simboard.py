@@ -130,6 +130,9 @@ class SimBoard:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout)
+        for t in self._drain:  # the exit summary into self.log
+            t.join(timeout)
+        self._drain = []
         for s in (p.stdout, p.stderr):
             if s is not None:
                 try:
