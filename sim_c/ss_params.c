@@ -113,28 +113,43 @@ int ss_rig_chain(const ss_rig_params *p, ss_chain_params *c, ss_fault *f)
 
 /* ---- 2-DOF drill string ---------------------------------------------- */
 
+/* Shared by both drill strings: top drive, bit and bit friction after
+ * Navarro-Lopez and Cortes (2007); PI gains representative (critically damped
+ * top drive near 1 rad/s). */
+#define DS_J_TD SS_R(2122.0)
+#define DS_B_TD SS_R(425.0)
+#define DS_R_BIT SS_R(0.155)
+#define DS_PI_KP SS_R(3800.0)
+#define DS_PI_KI SS_R(2100.0)
+#define DS_PI_TMAX SS_R(5.0e4)
+#define DS_WOB_MAX SS_R(3.0e5)
+#define DS_W_MAX SS_R(30.0)
+
+static void bit_friction_defaults(ss_fric_params *f)
+{
+    ss_fric_defaults(f, SS_FRIC_STRIBECK);
+    f->mu_s = SS_R(0.8);
+    f->mu_c = SS_R(0.5);
+    f->w_s = SS_R(1.0) / SS_R(0.9); /* exp(-gamma_b |w| / nu_f), gamma_b = 0.9, nu_f = 1 rad/s */
+    f->delta = SS_R(1.0);
+}
+
 void ss_ds2_defaults(ss_ds2_params *p)
 {
-    /* After Navarro-Lopez and Cortes (2007), 2-DOF drill string; the PI gains
-     * are representative (critically damped top drive near 1 rad/s). */
     p->drive = SS_DRIVE_PI;
-    p->J_td = SS_R(2122.0);
+    p->J_td = DS_J_TD;
     p->J_bha = SS_R(374.0);
     p->k = SS_R(473.0);
     p->c = SS_R(23.2);
-    p->b_td = SS_R(425.0);
+    p->b_td = DS_B_TD;
     p->b_bha = SS_R(50.0);
-    p->r_bit = SS_R(0.155);
-    p->pi_kp = SS_R(3800.0);
-    p->pi_ki = SS_R(2100.0);
-    p->pi_tmax = SS_R(5.0e4);
-    p->wob_max = SS_R(3.0e5);
-    p->w_max = SS_R(30.0);
-    ss_fric_defaults(&p->fric, SS_FRIC_STRIBECK);
-    p->fric.mu_s = SS_R(0.8);
-    p->fric.mu_c = SS_R(0.5);
-    p->fric.w_s = SS_R(1.0) / SS_R(0.9); /* exp(-gamma_b |w| / nu_f), gamma_b = 0.9, nu_f = 1 rad/s */
-    p->fric.delta = SS_R(1.0);
+    p->r_bit = DS_R_BIT;
+    p->pi_kp = DS_PI_KP;
+    p->pi_ki = DS_PI_KI;
+    p->pi_tmax = DS_PI_TMAX;
+    p->wob_max = DS_WOB_MAX;
+    p->w_max = DS_W_MAX;
+    bit_friction_defaults(&p->fric);
 }
 
 static int check_drive(uint8_t drive, int field, ss_fault *f)
@@ -231,19 +246,15 @@ void ss_dsn_defaults(ss_dsn_params *p)
     p->density = SS_R(7850.0);
     p->beta = SS_R(0.05);
     p->b_per_length = SS_R(0.01);
-    p->J_td = SS_R(2122.0);
-    p->b_td = SS_R(425.0);
-    p->r_bit = SS_R(0.155);
-    p->pi_kp = SS_R(3800.0);
-    p->pi_ki = SS_R(2100.0);
-    p->pi_tmax = SS_R(5.0e4);
-    p->wob_max = SS_R(3.0e5);
-    p->w_max = SS_R(30.0);
-    ss_fric_defaults(&p->fric, SS_FRIC_STRIBECK);
-    p->fric.mu_s = SS_R(0.8);
-    p->fric.mu_c = SS_R(0.5);
-    p->fric.w_s = SS_R(1.0) / SS_R(0.9);
-    p->fric.delta = SS_R(1.0);
+    p->J_td = DS_J_TD;
+    p->b_td = DS_B_TD;
+    p->r_bit = DS_R_BIT;
+    p->pi_kp = DS_PI_KP;
+    p->pi_ki = DS_PI_KI;
+    p->pi_tmax = DS_PI_TMAX;
+    p->wob_max = DS_WOB_MAX;
+    p->w_max = DS_W_MAX;
+    bit_friction_defaults(&p->fric);
 }
 
 static const ss_range dsn_pi_ranges[] SS_ROM = {
