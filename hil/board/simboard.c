@@ -30,6 +30,7 @@
 #include <unistd.h>
 
 #include <avr_adc.h>
+#include <avr_eeprom.h>
 #include <avr_extint.h>
 #include <avr_ioport.h>
 #include <avr_uart.h>
@@ -562,6 +563,7 @@ static void usage(FILE *f)
           "  --isr-stats       at exit, print per-vector interrupt counts and cycles on stderr\n"
           "  --pc-histogram F  at exit, write \"byte_address cycles\" per instruction to F (profiling)\n"
           "  --quiet           only errors on stderr\n"
+          "  --eeprom FILE     EEPROM image: loaded at start when FILE exists, written at exit\n"
           "  --drop-tx-frame-every N  link fault: do not send every N-th board frame\n"
           "  --corrupt-tx-every N     link fault: flip one bit in every N-th board frame\n"
           "  --fault-msg ID    count only frames of packet id ID for the faults (0x82 telemetry)\n"
@@ -582,7 +584,7 @@ static void usage(FILE *f)
 
 int main(int argc, char **argv)
 {
-    const char *path = NULL, *link_path = NULL, *pc_hist_path = NULL;
+    const char *path = NULL, *link_path = NULL, *pc_hist_path = NULL, *eeprom_path = NULL;
     unsigned long long max_cycles = 0;
 #ifdef HAVE_PLANT
     const char *effects_path = NULL, *truth_path = NULL;
@@ -606,6 +608,9 @@ int main(int argc, char **argv)
             pc_hist_path = argv[i];
         } else if (!strcmp(a, "--quiet")) {
             g_quiet = 1;
+        } else if (!strcmp(a, "--eeprom")) {
+            if (++i >= argc) goto bad;
+            eeprom_path = argv[i];
         } else if (!strcmp(a, "--drop-tx-frame-every") || !strcmp(a, "--corrupt-tx-every")) {
             unsigned long v;
             if (i + 1 >= argc) goto bad;
@@ -691,6 +696,28 @@ int main(int argc, char **argv)
      * 10-20x slower whenever a motor encoder line was low */
     avr_extint_set_strict_lvl_trig(avr, 0, 0);
     avr_extint_set_strict_lvl_trig(avr, 1, 0);
+
+    /* --eeprom: the image a real board keeps across power cycles (a missing
+     * file is a blank EEPROM, 0xFF, as simavr starts with) */
+    if (eeprom_path) {
+        FILE *f = fopen(eeprom_path, "rb");
+        if (f) {
+            uint8_t ee[4096];
+            size_t n = fread(ee, 1, sizeof ee, f);
+            int more = fgetc(f) != EOF;
+            fclose(f);
+            if (n != (size_t)avr->e2end + 1u || more) {
+                fprintf(stderr, "simboard: %s: %zu%s bytes, the EEPROM has %u\n", eeprom_path, n,
+                        more ? "+" : "", (unsigned)avr->e2end + 1u);
+                return RC_USAGE;
+            }
+            avr_eeprom_desc_t d = {.ee = ee, .offset = 0, .size = (uint32_t)n};
+            avr_ioctl(avr, AVR_IOCTL_EEPROM_SET, &d);
+        } else if (errno != ENOENT) {
+            fprintf(stderr, "simboard: cannot read %s: %s\n", eeprom_path, strerror(errno));
+            return RC_USAGE;
+        }
+    }
 
 #ifdef HAVE_PLANT
     if (g_rig) {
@@ -934,6 +961,22 @@ int main(int argc, char **argv)
 #ifdef HAVE_PLANT
     if (truth_f) fclose(truth_f);
 #endif
+    if (eeprom_path) {
+        static uint8_t ee[4096];
+        avr_eeprom_desc_t d = {.ee = ee, .offset = 0, .size = (uint32_t)avr->e2end + 1u};
+        char tmp[4096];
+        FILE *f;
+        /* simavr 1.6 answers this ioctl with -1 although it copied the data */
+        if (d.size <= sizeof ee) avr_ioctl(avr, AVR_IOCTL_EEPROM_GET, &d);
+        else d.ee = NULL;
+        snprintf(tmp, sizeof tmp, "%s.tmp", eeprom_path);
+        f = fopen(tmp, "wb");
+        if (!f || !d.ee || fwrite(d.ee, 1, d.size, f) != d.size || fclose(f) != 0 ||
+            rename(tmp, eeprom_path) != 0) {
+            fprintf(stderr, "simboard: cannot write %s: %s\n", eeprom_path, strerror(errno));
+            if (rc == RC_OK) rc = RC_USAGE;
+        }
+    }
     if (pc_hist) {
         FILE *f = fopen(pc_hist_path, "w");
         if (f) {

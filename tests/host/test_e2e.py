@@ -4,11 +4,18 @@ port; only the fixture knows it is a simulator (stickslip.simboard).
 
 `make test` builds the simulator and the firmware first; without them these
 tests fail (they are never skipped).
+
+The last four measure the firmware's requirements: encoder counts against the
+plant's truth over >= 1e6 edges, 60 simulated seconds of 1 kHz telemetry
+without a lost frame, the host-silence stop time from the board's own
+timestamps, parameters kept in EEPROM across a restart (simboard --eeprom) and a
+corrupt image detected.
 """
 
 from __future__ import annotations
 
 import random
+import re
 import time
 
 import numpy as np
@@ -167,3 +174,198 @@ def test_cli_status_and_run_on_the_simulated_board(tmp_path, capsys) -> None:
     # the motor moved under the speed loop during the first step
     first = r.data[: ev[1]["row"]]
     assert np.any(first["flags"] & L.FW_F_SPEED_LOOP) and np.max(first["w_motor"]) > 1.0
+
+
+# ---- firmware requirements, measured end to end on the simulated board ---------------
+
+def _collect(rig: Rig, chunks: list, until, timeout_s: float, ping_s: float | None = 0.05) -> None:
+    """Read the running stream into ``chunks`` until ``until(last_chunk)`` is true,
+    pinging every ``ping_s`` (None: stay silent); fail after ``timeout_s`` wall s."""
+    deadline = time.monotonic() + timeout_s
+    next_ping = time.monotonic()
+    while True:
+        c = rig.read_stream()
+        if len(c):
+            chunks.append(c)
+            if until(c):
+                return
+        assert time.monotonic() < deadline, "condition not reached in time"
+        if ping_s is not None and time.monotonic() >= next_ping:
+            rig.ping()
+            next_ping = time.monotonic() + ping_s
+        time.sleep(0.005)
+
+
+def _edges_from_log(log: list[str]) -> dict[str, tuple[int, int]]:
+    """simboard's exit summary: encoder -> (edges emitted, edges delayed by the gap limit)."""
+    out = {}
+    for line in log:
+        m = re.match(r"simboard: (motor|rotor) encoder: (\d+) edges, (\d+) delayed", line)
+        if m:
+            out[m.group(1)] = (int(m.group(2)), int(m.group(3)))
+    return out
+
+
+def test_encoder_counts_match_the_plant_over_a_million_edges(tmp_path) -> None:
+    """Both encoders at 11 kHz each (4096 counts/rev, full duty), forward then
+    reverse, 1 kHz telemetry: every frame's counts within one count of the
+    plant's truth at the matching time, exactly equal at rest, >= 1e6 edges."""
+    truth = tmp_path / "truth.csv"
+    cpr = 4096
+    sb = simboard.SimBoard(options=["--rig", "--cpr-motor", str(cpr), "--cpr-rotor", str(cpr),
+                                    "--truth", str(truth), "--truth-rate", "2000"])
+    sb.start()
+    try:
+        with Rig(sb.port, timeout=2.0) as rig:
+            rig.set_param("CPR_MOTOR", cpr)
+            rig.set_param("CPR_ROTOR", cpr)
+            rig.set_param("TIMEOUT_MS", 60000)
+            rig.set_mode("rig")
+            rig.start_stream(1000)
+            chunks: list[np.ndarray] = []
+
+            seen = {"n": 0, "edges": 0}
+
+            def travelled() -> int:   # edges seen by the telemetry (a lower bound), so far
+                for c in chunks[seen["n"]:]:
+                    for k in ("count_motor", "count_rotor"):
+                        x = c[k].astype(np.int64)
+                        if seen.get(k) is not None:
+                            x = np.concatenate([[seen[k]], x])
+                        seen["edges"] += int(np.abs(np.diff(x)).sum())
+                        seen[k] = int(x[-1])
+                seen["n"] = len(chunks)
+                return seen["edges"]
+
+            rig.set_duty(1.0)
+            _collect(rig, chunks, lambda c: c["count_motor"][-1] + c["count_rotor"][-1] >= 530_000,
+                     timeout_s=120)
+            rig.set_duty(-1.0)
+            _collect(rig, chunks, lambda c: travelled() >= 1_030_000, timeout_s=120)
+            rig.set_duty(0.0)
+            # at rest: both speed estimates exactly zero (500 ms without an edge)
+            _collect(rig, chunks, lambda c: len(c) > 0 and np.all(c["w_motor"][-1:] == 0)
+                     and np.all(c["w_rotor"][-1:] == 0), timeout_s=60)
+            _collect(rig, chunks, lambda c: True, timeout_s=10)
+            rig.stop_stream()
+            chunks.append(rig.read_stream())
+            st = rig.status()
+    finally:
+        assert sb.stop() == 0
+    d = np.concatenate(chunks)
+    assert rig.stream_losses(d)["lost"] == 0
+    T = np.loadtxt(truth, delimiter=",", skiprows=1, usecols=(0, 10, 11))
+    t_s, truth_count = T[:, 0], {"count_motor": T[:, 1], "count_rotor": T[:, 2]}
+    t = d["t_us"] * 1e-6
+    for k in ("count_motor", "count_rotor"):
+        c = d[k].astype(np.float64)
+        # the matching time: t_us + the firmware's boot time + the edges' one-plant-step
+        # lag + when in the step the encoder is read; one constant per encoder, fitted
+        offsets = np.arange(0.0, 1.0e-3, 10e-6)
+        err = [np.median(np.abs(c - np.interp(t + o, t_s, truth_count[k]))) for o in offsets]
+        o = offsets[int(np.argmin(err))]
+        assert min(err) <= 0.5, (k, min(err))
+        # within one count of the truth at that time, +-100 us for the step's jitter
+        w = [np.interp(t + o + dt, t_s, truth_count[k]) for dt in (-100e-6, 0.0, 100e-6)]
+        lo, hi = np.minimum.reduce(w), np.maximum.reduce(w)
+        bad = np.flatnonzero((c < lo - 1) | (c > hi + 1))
+        assert bad.size == 0, (k, o, bad[:5], c[bad[:5]], lo[bad[:5]], hi[bad[:5]])
+        print(f"{k}: offset {o * 1e6:.0f} us, max |error| there "
+              f"{np.max(np.abs(c - w[1])):.2f} counts")
+        # at rest: exactly the plant's count
+        assert d[k][-1] == int(truth_count[k][-1]), (k, d[k][-1], truth_count[k][-1])
+    for k in ("count_motor", "count_rotor"):                       # both ways, far
+        assert d[k].max() > 200_000 and d[k].max() - d[k][-1] > 200_000, k
+    edges = _edges_from_log(sb.log)
+    total = edges["motor"][0] + edges["rotor"][0]
+    assert total >= 1_000_000, edges
+    assert edges["motor"][1] == 0 and edges["rotor"][1] == 0      # none held back by the gap
+    print(f"edges {edges}, total {total}, frames {len(d)}, overruns {st['overruns']}, "
+          f"worst step {st['worst_step_cycles']} cycles")
+
+
+def test_1khz_telemetry_for_60_simulated_seconds_loses_nothing(rig: Rig) -> None:
+    tel = rig.stream(1000, n_frames=60_000, timeout_s=180)
+    d = tel.data
+    lost = tel.lost
+    assert lost["frames"] >= 60_000 and lost["stride"] == 1, lost
+    assert lost["lost"] == 0 and lost["seq_lost"] == 0 and lost["step_lost"] == 0, lost
+    assert lost["irregular"] == 0 and lost["host_overflow"] == 0 and lost["tx_drop_flagged"] == 0
+    steps = d["step"].astype(np.int64)
+    assert np.array_equal(steps, np.arange(steps[0], steps[0] + len(steps)))
+    span_us = int(d["t_us"][-1]) - int(d["t_us"][0])
+    assert span_us >= 59_999_000
+    st = rig.link.stats
+    assert st.crc_errors == 0 and st.bad_frames == 0 and st.bad_replies == 0, st
+    s = rig.status()
+    assert s["tx_dropped"] == 0 and s["rx_errors"] == 0
+    print(f"frames {len(d)}, board time {span_us / 1e6:.3f} s")
+
+
+def test_host_silence_stops_the_motor_within_the_timeout(rig: Rig) -> None:
+    timeout_ms = 200
+    rig.set_param("TIMEOUT_MS", timeout_ms)
+    rig.set_mode("rig")
+    rig.start_stream(1000)
+    chunks: list[np.ndarray] = []
+    _collect(rig, chunks, lambda c: True, timeout_s=10, ping_s=None)
+    rig.set_duty(0.5)                   # the last command: silent from here
+    _collect(rig, chunks, lambda c: bool(np.any(c["flags"] & L.FW_F_TIMEOUT)), timeout_s=30,
+             ping_s=None)
+    rig.stop_stream()
+    d = np.concatenate(chunks)
+    on = int(np.flatnonzero(d["duty"] != 0)[0])       # first step with the new duty
+    off = on + int(np.flatnonzero(d["duty"][on:] == 0)[0])
+    assert np.all(np.diff(d["step"].astype(np.int64)) == 1)   # no frame missing in between
+    assert d["flags"][off] & L.FW_F_TIMEOUT and not np.any(d["flags"][on:off] & L.FW_F_TIMEOUT)
+    assert d["servo_us"][off] == 1000                 # brake released too
+    # the command arrived during the control period before step `on`: silence before
+    # the stop = (off - on) periods + at most one
+    periods = int(d["step"][off] - d["step"][on])
+    assert timeout_ms - 1 <= periods <= timeout_ms, periods
+    dt_us = int(d["t_us"][off]) - int(d["t_us"][on])
+    assert (timeout_ms - 1) * 1000 - 200 <= dt_us <= timeout_ms * 1000 + 200, dt_us
+    print(f"duty on at step {d['step'][on]}, off at {d['step'][off]}: {dt_us} us "
+          f"(+ <= 1 ms before the first step)")
+
+
+def test_parameters_survive_a_reset_and_a_corrupt_eeprom_is_detected(tmp_path) -> None:
+    ee = tmp_path / "eeprom.bin"
+    opts = ["--rig", "--quiet", "--eeprom", str(ee)]
+    defaults = {p.name: p.default for p in P.PARAMS}
+
+    def boot() -> tuple[simboard.SimBoard, Rig]:
+        sb = simboard.SimBoard(options=opts)
+        sb.start()
+        return sb, Rig(sb.port, timeout=2.0)
+
+    sb, rig = boot()                    # blank EEPROM (no file yet)
+    with rig:
+        assert rig.status()["flags"] & L.FW_F_EEPROM_DEFAULTS
+        tmo = rig.set_param("TIMEOUT_MS", 1234.0)
+        kp = rig.set_param("SPEED_KP", 0.0075)
+        rig.tare()
+        rig.save_params()
+        assert not rig.status()["flags"] & L.FW_F_EEPROM_DEFAULTS
+    assert sb.stop() == 0
+    image = bytearray(ee.read_bytes())
+    assert len(image) == 1024 and image[:2] == b"SS"
+
+    sb, rig = boot()                    # a new power-on with the saved EEPROM
+    with rig:
+        s = rig.status()
+        assert not s["flags"] & L.FW_F_EEPROM_DEFAULTS and s["reset_cause"] & L.FW_RESET_POWER_ON
+        got = rig.params()
+        assert got["TIMEOUT_MS"] == tmo == 1234.0 and got["SPEED_KP"] == kp
+        assert {k: v for k, v in got.items() if k not in ("TIMEOUT_MS", "SPEED_KP")} == \
+            {k: v for k, v in defaults.items() if k not in ("TIMEOUT_MS", "SPEED_KP")}
+    assert sb.stop() == 0
+    assert ee.read_bytes() == bytes(image)
+
+    image[8] ^= 0x01                    # one bit in the stored values
+    ee.write_bytes(bytes(image))
+    sb, rig = boot()
+    with rig:
+        assert rig.status()["flags"] & L.FW_F_EEPROM_DEFAULTS
+        assert rig.params() == defaults
+    assert sb.stop() == 0
