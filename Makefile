@@ -7,7 +7,9 @@
 #   make ctest-avr     C tests on the simulated ATmega328P only (uno_sim)
 #   make simavr-run    build out/bin/simavr_run (the simavr runner)
 #   make bench         benchmarks: table on stdout, out/bench.json
-#   make demo          simulate the rig and the 2-DOF drill string, figures in out/demo/
+#   make demo          simulate the rig and the 2-DOF drill string, then run
+#                      experiments/stickslip_55rpm.toml on the simulated board (firmware +
+#                      virtual rig, real time, ~20 s), record and plot it: figures in out/demo/
 #   make clean         remove build outputs (keeps .venv/ and .pio-core/)
 #   make distclean     also remove .venv/ and .pio-core/
 
@@ -67,10 +69,18 @@ pytest-host: setup
 bench: setup $(OUT)/bin/simavr_run
 	$(VENV)/bin/python tools/bench/run_bench.py
 
+DEMO_EXP := experiments/stickslip_55rpm.toml
+DEMO_RUN := $(OUT)/demo/stickslip_55rpm
+
+# demo also needs $(FW_HEX) and $(OUT)/bin/simboard: added in hil/board/board.mk (included
+# below, so its variables are not yet defined here)
 demo: setup
 	$(VENV)/bin/stickslip simulate rig --duration 20 --out $(OUT)/demo/rig
 	$(VENV)/bin/stickslip simulate ds2 --duration 200 --out $(OUT)/demo/ds2
-	@echo "demo figures: $(OUT)/demo/rig.png $(OUT)/demo/ds2.png"
+	rm -rf $(DEMO_RUN)
+	$(VENV)/bin/stickslip run $(DEMO_EXP) --sim --out $(DEMO_RUN)
+	$(VENV)/bin/stickslip plot $(DEMO_RUN) --out $(DEMO_RUN).png
+	@echo "demo figures: $(OUT)/demo/rig.png $(OUT)/demo/ds2.png $(DEMO_RUN).png (recording $(DEMO_RUN)/)"
 
 # ---- cleaning -------------------------------------------------------------------
 clean:

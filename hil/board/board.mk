@@ -34,6 +34,7 @@ endif
 
 test: board-test
 pytest-host: $(FW_HEX) $(OUT)/bin/simboard
+demo: $(FW_HEX) $(OUT)/bin/simboard
 
 board-test: setup $(FW_HEX) $(FW_OUT)/rig_wdt_test.elf $(OUT)/bin/simboard
 	$(VENV)/bin/pytest -q tests/board

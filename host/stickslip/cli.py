@@ -3,7 +3,8 @@
 * ``stickslip simulate``  runs the C model on the host and plots it;
 * ``stickslip flash``     writes a firmware hex file to an Uno with avrdude;
 * ``stickslip status``    version, status and parameters of a board (``--port`` or ``--sim``);
-* ``stickslip run``       runs an experiment file (set-point schedule) and records it.
+* ``stickslip run``       runs an experiment file (set-point schedule) and records it;
+* ``stickslip plot``      plots a recording (speeds, last cycles, rotor-1 phase plane).
 
 Exit codes: 0 done, 1 the board, the link or a tool failed, 2 bad arguments,
 parameters or experiment file (nothing was run), 130 interrupted (Ctrl-C).
@@ -52,6 +53,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path, default=Path("out/simulate"),
                    help="output prefix (default out/simulate)")
     _board_parsers(sub)
+    from . import recording_plot
+
+    recording_plot.add_parser(sub)
     return ap
 
 
@@ -128,6 +132,10 @@ def _plot(rec: dict, result: dict, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command == "plot":
+        from . import recording_plot
+
+        return recording_plot.command(args)
     if args.command != "simulate":
         from . import board_cli
 

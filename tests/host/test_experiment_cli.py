@@ -103,7 +103,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
                           text=True, timeout=60)
 
 
-@pytest.mark.parametrize("sub", [[], ["simulate"], ["flash"], ["status"], ["run"]])
+@pytest.mark.parametrize("sub", [[], ["simulate"], ["flash"], ["status"], ["run"], ["plot"]])
 def test_help(sub: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as ei:
         cli.main([*sub, "--help"])
