@@ -241,7 +241,6 @@ int ss_model_init(ss_model *m, const ss_chain_params *p, const ss_sim_settings *
     m->drive = p->drive;
     m->integrator = s->integrator;
     m->stick_mode = (p->fric.law == SS_FRIC_LUGRE) ? SS_STICK_TANH : s->stick_mode;
-    m->h = s->h;
     m->w_eps = s->w_eps;
     m->tanh_eps = s->tanh_eps;
     for (j = 0; j < SS_MAX_DOF; j++) {

@@ -22,7 +22,7 @@ FW_LDFLAGS := -Wl,--gc-sections
 PORT ?= /dev/ttyACM0
 
 SIMBOARD_SRCS := $(wildcard hil/board/*.c)
-SIMBOARD_HDRS := $(wildcard hil/board/*.h)
+SIMBOARD_HDRS := $(wildcard hil/board/*.h hil/common/*.h)
 # the virtual rig (hil/plant, sim_c in double), when present
 SB_PLANT_SRCS := $(wildcard hil/plant/*.c) $(wildcard sim_c/*.c)
 SB_PLANT_HDRS := $(wildcard hil/plant/*.h) $(wildcard sim_c/*.h)

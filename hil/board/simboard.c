@@ -41,6 +41,8 @@
 #include <sim_irq.h>
 #include <sim_time.h>
 
+#include "../common/stack_watch.h"
+
 #include "pins.h"
 
 #ifdef HAVE_PLANT
@@ -820,10 +822,8 @@ int main(int argc, char **argv)
     clock_gettime(CLOCK_MONOTONIC, &wall0);
     cycle0 = avr->cycle;
 
-    const uint32_t static_end = 0x100u + fw.datasize + fw.bsssize;
-    uint16_t sp_min = 0xFFFF;
-    uint8_t sph_prev = avr->data[R_SPH];
-    int settle = 0;
+    stack_watch sw;
+    stack_watch_init(&sw, avr, 0x100u + fw.datasize + fw.bsssize);
     int in_isr = 0, vec = 0;
     avr_cycle_count_t cli_start = 0, cli_max = 0;
     int seen_sei = 0;
@@ -883,21 +883,10 @@ int main(int argc, char **argv)
             arm_timers();
             in_isr = 0;
         }
-        if (avr->data[R_SPH] != sph_prev) {
-            sph_prev = avr->data[R_SPH];
-            settle = 3;
-        } else if (settle) {
-            settle--;
-        } else {
-            uint16_t sp = (uint16_t)(avr->data[R_SPL] | (sph_prev << 8));
-            if (sp < sp_min) {
-                sp_min = sp;
-                if (sp < static_end) {
-                    rc = RC_CRASH;
-                    why = "STACK OVERFLOW";
-                    break;
-                }
-            }
+        if (stack_watch_step(&sw, avr)) {
+            rc = RC_CRASH;
+            why = "STACK OVERFLOW";
+            break;
         }
         if (state == cpu_Done) {
             why = "firmware stopped (sleep with interrupts off)";
@@ -933,7 +922,7 @@ int main(int argc, char **argv)
     }
     if (!g_quiet) {
         fprintf(stderr, "simboard: stack peak %u bytes, %ld bytes free; uart bytes dropped %llu\n",
-                (unsigned)((uint16_t)avr->ramend - sp_min), (long)sp_min - (long)static_end + 1,
+                (unsigned)((uint16_t)avr->ramend - sw.sp_min), (long)sw.sp_min - (long)sw.static_end + 1,
                 out_dropped);
 #ifdef HAVE_PLANT
         if (g_rig) {

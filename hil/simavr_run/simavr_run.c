@@ -33,6 +33,8 @@
 #include <sim_io.h>
 #include <sim_irq.h>
 
+#include "../common/stack_watch.h"
+
 enum { RC_OK = 0, RC_USAGE = 1, RC_TIMEOUT = 2, RC_CRASH = 3 };
 
 static int g_quiet;
@@ -232,34 +234,18 @@ int main(int argc, char **argv)
 
     /* Stack watch: the stack must stay above .data + .bss (no heap here). */
     const uint16_t ram_start = 0x100; /* ATmega48..328 family */
-    const uint32_t static_end = ram_start + fw.datasize + fw.bsssize;
     const uint16_t sp_top = (uint16_t)avr->ramend;
-    uint16_t sp_min = 0xFFFF;
-    uint8_t sph_prev = avr->data[R_SPH];
-    int settle = 0;
+    stack_watch sw;
+    stack_watch_init(&sw, avr, ram_start + fw.datasize + fw.bsssize);
 
     int rc;
     const char *why;
     for (;;) {
         int state = avr_run(avr);
-        /* SP changes by two 8-bit writes (SPH, then SREG, then SPL in
-         * avr-gcc prologues): after an SPH change, let it settle for a few
-         * instructions before sampling, to skip the half-written values. */
-        if (avr->data[R_SPH] != sph_prev) {
-            sph_prev = avr->data[R_SPH];
-            settle = 3;
-        } else if (settle) {
-            settle--;
-        } else {
-            uint16_t sp = (uint16_t)(avr->data[R_SPL] | (sph_prev << 8));
-            if (sp < sp_min) {
-                sp_min = sp;
-                if (sp < static_end) {
-                    rc = RC_CRASH;
-                    why = "STACK OVERFLOW (stack pointer below the end of .data+.bss)";
-                    break;
-                }
-            }
+        if (stack_watch_step(&sw, avr)) {
+            rc = RC_CRASH;
+            why = "STACK OVERFLOW (stack pointer below the end of .data+.bss)";
+            break;
         }
         if (state == cpu_Done) {
             rc = RC_OK;
@@ -293,10 +279,10 @@ int main(int argc, char **argv)
     if (rc != RC_OK || !g_quiet) {
         fprintf(stderr, "simavr_run: %s at pc=0x%05lx\n", why, (unsigned long)avr->pc);
     }
-    if (sp_min <= sp_top) {
-        long free_bytes = (long)sp_min - (long)static_end + 1;
+    if (sw.sp_min <= sp_top) {
+        long free_bytes = (long)sw.sp_min - (long)sw.static_end + 1;
         fprintf(stderr, "stack: peak %u bytes, lowest SP 0x%04x, %ld bytes free above .data+.bss (%lu bytes)\n",
-                (unsigned)(sp_top - sp_min), (unsigned)sp_min, free_bytes,
+                (unsigned)(sp_top - sw.sp_min), (unsigned)sw.sp_min, free_bytes,
                 (unsigned long)(fw.datasize + fw.bsssize));
     }
     fprintf(stderr, "cycles: %llu\n", cycles);
