@@ -79,6 +79,11 @@ def test_c_matches_reference(
     np.testing.assert_allclose(rec["t"], r["t"], rtol=1e-6)  # float: h is float32(h)
     lc = metrics.limit_cycle(rec["t"], rec["w_last"], t_start=c.t_start)
     assert lc.n_cycles == pytest.approx(lr.n_cycles, abs=1)
+    # shown with `pytest -s`: the figures quoted in the docs come from here
+    print(f"\n{c.name} {precision}: period {lc.period:.6g} s vs {lr.period:.6g} s "
+          f"({metrics.relative_difference(lc.period, lr.period):.2e}), amplitude "
+          f"{lc.amplitude:.6g} vs {lr.amplitude:.6g} rad/s "
+          f"({metrics.relative_difference(lc.amplitude, lr.amplitude):.2e})")
     assert metrics.relative_difference(lc.period, lr.period) < c.tol
     assert metrics.relative_difference(lc.amplitude, lr.amplitude) < c.tol
     assert lc.stick_fraction == pytest.approx(lr.stick_fraction, abs=0.01)
