@@ -45,7 +45,7 @@ SIMAVR_LIBS   := $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr) 
 
 simavr-run: $(OUT)/bin/simavr_run
 
-$(OUT)/bin/simavr_run: hil/simavr_run/simavr_run.c hil/common/stack_watch.h
+$(OUT)/bin/simavr_run: hil/simavr_run/simavr_run.c $(wildcard hil/common/*.h)
 	@mkdir -p $(@D)
 	$(CC) $(SIMAVR_CFLAGS) -o $@ $< $(SIMAVR_LIBS)
 

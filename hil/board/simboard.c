@@ -41,7 +41,7 @@
 #include <sim_irq.h>
 #include <sim_time.h>
 
-#include "../common/stack_watch.h"
+#include "../common/avr_board.h"
 
 #include "pins.h"
 
@@ -49,8 +49,6 @@
 #include "effects_file.h"
 #include "plant.h"
 #endif
-
-enum { RC_OK = 0, RC_USAGE = 1, RC_TIMEOUT = 2, RC_CRASH = 3 };
 
 /* ATmega328P data-space addresses (datasheet, register summary) */
 enum {
@@ -544,12 +542,6 @@ static void logger(avr_t *a, const int level, const char *format, va_list ap)
     vfprintf(stderr, format, ap);
 }
 
-static void sleep_noop(avr_t *a, avr_cycle_count_t how_long)
-{
-    (void)a;
-    (void)how_long;
-}
-
 static void on_signal(int sig)
 {
     (void)sig;
@@ -675,23 +667,18 @@ int main(int argc, char **argv)
     if (!path) goto bad;
 
     avr_global_logger_set(logger);
-    elf_firmware_t fw;
-    memset(&fw, 0, sizeof fw);
-    if (elf_read_firmware(path, &fw) != 0) {
+    avr_board b; /* the Uno: 16 MHz whatever the ELF says */
+    int err = avr_board_load(&b, path, NULL, 16000000u, g_quiet);
+    if (err == AVR_BOARD_ERR_ELF) {
         fprintf(stderr, "simboard: cannot read ELF %s\n", path);
         return RC_USAGE;
     }
-    avr = avr_make_mcu_by_name(fw.mmcu[0] ? fw.mmcu : "atmega328p");
-    if (!avr) {
+    if (err == AVR_BOARD_ERR_MCU) {
         fprintf(stderr, "simboard: unknown MCU\n");
         return RC_USAGE;
     }
-    avr_init(avr);
-    avr->log = g_quiet ? LOG_ERROR : LOG_WARNING;
-    avr_load_firmware(avr, &fw);
-    avr->frequency = 16000000u;
+    avr = b.avr;
     avr->vcc = avr->avcc = avr->aref = 5000; /* mV: AVcc is the ADC reference */
-    avr->sleep = sleep_noop;
     /* simavr's "strict level trigger" emulation polls INT0/INT1 every few
      * cycles while the pin is low, whatever the ISC mode: the firmware uses
      * any-edge mode, where it does not apply, and it made the simulation
@@ -777,15 +764,10 @@ int main(int argc, char **argv)
 
     /* UART0 <-> pty */
     {
-        uint32_t flags = 0;
         struct termios tio;
         char name[256];
-        avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
-        flags &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
-        avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+        avr_board_uart0(avr, uart_out_cb, NULL);
         uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
-        avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
-                                uart_out_cb, NULL);
         avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
                                 uart_xon_cb, NULL);
         avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
@@ -822,8 +804,13 @@ int main(int argc, char **argv)
     clock_gettime(CLOCK_MONOTONIC, &wall0);
     cycle0 = avr->cycle;
 
-    stack_watch sw;
-    stack_watch_init(&sw, avr, 0x100u + fw.datasize + fw.bsssize);
+    static const char *const stop_why[AVR_STOP_COUNT] = {
+        [AVR_STOP_STACK] = "STACK OVERFLOW",
+        [AVR_STOP_DONE] = "firmware stopped (sleep with interrupts off)",
+        [AVR_STOP_CRASH] = "CRASHED",
+        [AVR_STOP_CYCLES] = "max cycles reached",
+    };
+    const stack_watch *sw = &b.sw;
     int in_isr = 0, vec = 0;
     avr_cycle_count_t cli_start = 0, cli_max = 0;
     int seen_sei = 0;
@@ -883,23 +870,10 @@ int main(int argc, char **argv)
             arm_timers();
             in_isr = 0;
         }
-        if (stack_watch_step(&sw, avr)) {
-            rc = RC_CRASH;
-            why = "STACK OVERFLOW";
-            break;
-        }
-        if (state == cpu_Done) {
-            why = "firmware stopped (sleep with interrupts off)";
-            break;
-        }
-        if (state == cpu_Crashed) {
-            rc = RC_CRASH;
-            why = "CRASHED";
-            break;
-        }
-        if (max_cycles && avr->cycle >= max_cycles) {
-            rc = RC_TIMEOUT;
-            why = "max cycles reached";
+        int stop = avr_board_stopped(&b, state, max_cycles);
+        if (stop) {
+            rc = avr_board_stop_rc(stop);
+            why = stop_why[stop];
             break;
         }
         if (g_stop) {
@@ -922,7 +896,7 @@ int main(int argc, char **argv)
     }
     if (!g_quiet) {
         fprintf(stderr, "simboard: stack peak %u bytes, %ld bytes free; uart bytes dropped %llu\n",
-                (unsigned)((uint16_t)avr->ramend - sw.sp_min), (long)sw.sp_min - (long)sw.static_end + 1,
+                (unsigned)((uint16_t)avr->ramend - sw->sp_min), (long)sw->sp_min - (long)sw->static_end + 1,
                 out_dropped);
 #ifdef HAVE_PLANT
         if (g_rig) {

@@ -27,15 +27,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include <avr_uart.h>
 #include <sim_avr.h>
-#include <sim_elf.h>
-#include <sim_io.h>
 #include <sim_irq.h>
 
-#include "../common/stack_watch.h"
-
-enum { RC_OK = 0, RC_USAGE = 1, RC_TIMEOUT = 2, RC_CRASH = 3 };
+#include "../common/avr_board.h"
 
 static int g_quiet;
 static volatile sig_atomic_t g_interrupted;
@@ -127,14 +122,6 @@ static void uart_out(struct avr_irq_t *irq, uint32_t value, void *param)
     }
 }
 
-/* Replaces avr_callback_sleep_raw: no pacing to real time. The cycle counter
- * still advances by the slept cycles (done by the run loop). */
-static void sleep_noop(avr_t *avr, avr_cycle_count_t how_long)
-{
-    (void)avr;
-    (void)how_long;
-}
-
 static void on_signal(int sig)
 {
     (void)sig;
@@ -187,42 +174,24 @@ int main(int argc, char **argv)
 
     avr_global_logger_set(logger);
 
-    elf_firmware_t fw;
-    memset(&fw, 0, sizeof fw);
-    if (elf_read_firmware(path, &fw) != 0) {
+    avr_board b;
+    int err = avr_board_load(&b, path, mcu, (uint32_t)freq, g_quiet);
+    if (err == AVR_BOARD_ERR_ELF) {
         fprintf(stderr, "simavr_run: cannot read ELF %s\n", path);
         return RC_USAGE;
     }
-    if (!mcu) {
-        mcu = fw.mmcu[0] ? fw.mmcu : "atmega328p";
-    }
-    if (!freq) {
-        freq = fw.frequency ? fw.frequency : 16000000u;
-    }
-
-    avr_t *avr = avr_make_mcu_by_name(mcu);
-    if (!avr) {
-        fprintf(stderr, "simavr_run: unknown MCU %s\n", mcu);
+    if (err == AVR_BOARD_ERR_MCU) {
+        fprintf(stderr, "simavr_run: unknown MCU %s\n", b.mcu);
         return RC_USAGE;
     }
-    avr_init(avr);
-    avr->log = g_quiet ? LOG_ERROR : LOG_WARNING;
-    avr->frequency = (uint32_t)freq;
-    avr_load_firmware(avr, &fw);
-    avr->frequency = (uint32_t)freq; /* the ELF's value must not override --freq */
-    avr->sleep = sleep_noop;
+    avr_t *avr = b.avr;
+    mcu = b.mcu;
+    freq = avr->frequency;
 
-    /* UART0: our own output hook; no simavr console echo, no poll pacing */
-    uint32_t flags = 0;
-    avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
-    flags &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
-    avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
-    avr_irq_t *tx = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT);
-    if (!tx) {
+    if (!avr_board_uart0(avr, uart_out, NULL)) {
         fprintf(stderr, "simavr_run: %s has no UART0\n", mcu);
         return RC_USAGE;
     }
-    avr_irq_register_notify(tx, uart_out, NULL);
 
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
@@ -232,34 +201,22 @@ int main(int argc, char **argv)
                 max_cycles ? "" : " (no cycle limit)");
     }
 
-    /* Stack watch: the stack must stay above .data + .bss (no heap here). */
-    const uint16_t ram_start = 0x100; /* ATmega48..328 family */
+    static const char *const stop_why[AVR_STOP_COUNT] = {
+        [AVR_STOP_STACK] = "STACK OVERFLOW (stack pointer below the end of .data+.bss)",
+        [AVR_STOP_DONE] = "stopped (sleep with interrupts disabled)",
+        [AVR_STOP_CRASH] = "CRASHED",
+        [AVR_STOP_CYCLES] = "TIMEOUT (max cycles reached)",
+    };
     const uint16_t sp_top = (uint16_t)avr->ramend;
-    stack_watch sw;
-    stack_watch_init(&sw, avr, ram_start + fw.datasize + fw.bsssize);
-
+    const stack_watch *sw = &b.sw;
     int rc;
     const char *why;
     for (;;) {
         int state = avr_run(avr);
-        if (stack_watch_step(&sw, avr)) {
-            rc = RC_CRASH;
-            why = "STACK OVERFLOW (stack pointer below the end of .data+.bss)";
-            break;
-        }
-        if (state == cpu_Done) {
-            rc = RC_OK;
-            why = "stopped (sleep with interrupts disabled)";
-            break;
-        }
-        if (state == cpu_Crashed) {
-            rc = RC_CRASH;
-            why = "CRASHED";
-            break;
-        }
-        if (max_cycles && avr->cycle >= max_cycles) {
-            rc = RC_TIMEOUT;
-            why = "TIMEOUT (max cycles reached)";
+        int stop = avr_board_stopped(&b, state, max_cycles);
+        if (stop) {
+            rc = avr_board_stop_rc(stop);
+            why = stop_why[stop];
             break;
         }
         if (state == cpu_Running && at_exit_loop(avr)) {
@@ -279,11 +236,11 @@ int main(int argc, char **argv)
     if (rc != RC_OK || !g_quiet) {
         fprintf(stderr, "simavr_run: %s at pc=0x%05lx\n", why, (unsigned long)avr->pc);
     }
-    if (sw.sp_min <= sp_top) {
-        long free_bytes = (long)sw.sp_min - (long)sw.static_end + 1;
+    if (sw->sp_min <= sp_top) {
+        long free_bytes = (long)sw->sp_min - (long)sw->static_end + 1;
         fprintf(stderr, "stack: peak %u bytes, lowest SP 0x%04x, %ld bytes free above .data+.bss (%lu bytes)\n",
-                (unsigned)(sp_top - sw.sp_min), (unsigned)sw.sp_min, free_bytes,
-                (unsigned long)(fw.datasize + fw.bsssize));
+                (unsigned)(sp_top - sw->sp_min), (unsigned)sw->sp_min, free_bytes,
+                (unsigned long)(b.fw.datasize + b.fw.bsssize));
     }
     fprintf(stderr, "cycles: %llu\n", cycles);
     avr_terminate(avr);

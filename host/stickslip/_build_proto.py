@@ -18,12 +18,16 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shlex
 import shutil
-import subprocess
 import sys
 
 from cffi import FFI
+
+if __package__:
+    from . import _build_common
+else:  # run by path (cffi_modules, or as a script): no package; take it from next to this file
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import _build_common
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 FIRMWARE = os.path.normpath(os.path.join(HERE, "..", "..", "firmware"))
@@ -71,28 +75,9 @@ int fw_host_sizeof_packed(const char *name)
 """
 
 
-def _compiler() -> list[str]:
-    """$CC, else cc / gcc / clang (the rule of _build_sim.py; this file is also
-    run by path from setup.py, so it imports nothing from the package)."""
-    cc = os.environ.get("CC")
-    if cc:
-        return shlex.split(cc)
-    for name in ("cc", "gcc", "clang"):
-        if shutil.which(name):
-            return [name]
-    raise RuntimeError("no C compiler found (cc, gcc or clang); set CC")
-
-
 def preprocessed_header() -> str:
     """firmware/protocol.h after the C preprocessor with -DFW_CFFI=1: the cdef."""
-    if not os.path.isfile(HEADER):
-        raise RuntimeError(f"protocol header not found: {HEADER}")
-    cmd = [*_compiler(), "-E", "-P", "-DFW_CFFI=1", HEADER]
-    try:
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True)
-    except subprocess.CalledProcessError as exc:  # pragma: no cover - build failure
-        raise RuntimeError(f"preprocessing failed: {' '.join(cmd)}\n{exc.stderr}") from exc
-    return out.stdout
+    return _build_common.preprocess(HEADER, ["-DFW_CFFI=1"], "protocol header")
 
 
 def header_hash(path: str = HEADER) -> str:

@@ -24,12 +24,16 @@ from __future__ import annotations
 import glob
 import hashlib
 import os
-import shlex
 import shutil
-import subprocess
 import sys
 
 from cffi import FFI
+
+if __package__:
+    from . import _build_common
+else:  # run by path (cffi_modules, or as a script): no package; take it from next to this file
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import _build_common
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SIM_C = os.path.normpath(os.path.join(HERE, "..", "..", "sim_c"))
@@ -71,27 +75,11 @@ def _defines(precision: str) -> list[str]:
     return ["-DSS_REAL_DOUBLE=1"] if precision == "double" else []
 
 
-def _compiler() -> list[str]:
-    cc = os.environ.get("CC")
-    if cc:
-        return shlex.split(cc)
-    for name in ("cc", "gcc", "clang"):
-        if shutil.which(name):
-            return [name]
-    raise RuntimeError("no C compiler found (cc, gcc or clang); set CC")
-
-
 def preprocessed_header(precision: str) -> str:
     """sim_c/sim.h after the C preprocessor: the cdef of the binding."""
     header = os.path.join(SIM_C, "sim.h")
-    if not os.path.isfile(header):
-        raise RuntimeError(f"C model header not found: {header}")
-    cmd = [*_compiler(), "-E", "-P", "-DSS_NO_SYSTEM_HEADERS=1", *_defines(precision), header]
-    try:
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True)
-    except subprocess.CalledProcessError as exc:  # pragma: no cover - build failure
-        raise RuntimeError(f"preprocessing failed: {' '.join(cmd)}\n{exc.stderr}") from exc
-    return out.stdout
+    flags = ["-DSS_NO_SYSTEM_HEADERS=1", *_defines(precision)]
+    return _build_common.preprocess(header, flags, "C model header")
 
 
 def sim_sources() -> list[str]:
