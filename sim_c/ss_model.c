@@ -579,6 +579,15 @@ ss_real ss_model_angle(const ss_model *m, uint8_t j)
     return th;
 }
 
+int32_t ss_model_encoder_count(const ss_model *m, uint8_t j, uint16_t cpr)
+{
+    uint8_t i;
+    ss_real th = m->x[SS_X_THETA(m)]; /* within the current turn: keeps float's precision */
+    for (i = (uint8_t)(m->n - 1); i > j; i--)
+        th += m->x[SS_X_PHI(m, i)];
+    return m->turns * (int32_t)cpr + (int32_t)SS_FLOOR(th * ((ss_real)cpr / SS_TWO_PI));
+}
+
 ss_real ss_model_energy(const ss_model *m)
 {
     uint8_t j;

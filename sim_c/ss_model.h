@@ -159,6 +159,11 @@ ss_real ss_model_friction_torque(const ss_model *m);
 /* Absolute angle of inertia j (rad), built from the last angle and the twists. */
 ss_real ss_model_angle(const ss_model *m, uint8_t j);
 
+/* What an ideal x4 quadrature encoder with cpr counts per revolution on
+ * inertia j reads (0 at the initial angle, floor-quantised): the board's
+ * synthesized sensor in HIL mode and the host's replay of it. */
+int32_t ss_model_encoder_count(const ss_model *m, uint8_t j, uint16_t cpr);
+
 /* Mechanical energy: kinetic + spring potential (J). */
 ss_real ss_model_energy(const ss_model *m);
 

@@ -96,15 +96,17 @@ static void out_put(uint8_t b)
  * given); every --drop-tx-frame-every N-th counted frame is not sent, every
  * --corrupt-tx-every N-th has one bit flipped in a COBS data byte (never into a
  * 0x00, so the frame stays one frame and decodes to a packet with one wrong
- * bit: a CRC error). Deterministic. Each fault is logged on stderr with the
- * frame as the firmware sent it. */
+ * bit: a CRC error); every --drop-tx-byte-every N-th loses one byte that is not
+ * its delimiter (a byte lost on the wire: the frame no longer decodes or fails
+ * its CRC, the next frame is intact). Deterministic. Each fault is logged on
+ * stderr with the frame as the firmware sent it. */
 
-static unsigned long fault_drop_every, fault_corrupt_every;
+static unsigned long fault_drop_every, fault_corrupt_every, fault_byte_every;
 static int fault_msg = -1;
 static int faults_on;
 static uint8_t fbuf[1024];
 static size_t fbuf_len;
-static unsigned long long f_frames, f_counted, f_dropped, f_corrupted;
+static unsigned long long f_frames, f_counted, f_dropped, f_corrupted, f_bytes_lost;
 
 static void fault_log(const char *what, unsigned long long k)
 {
@@ -119,7 +121,7 @@ static void fault_log(const char *what, unsigned long long k)
 static void fault_frame_end(void)
 {
     size_t i;
-    int drop = 0, corrupt = 0;
+    int drop = 0, corrupt = 0, lose_byte = 0;
     f_frames++;
     /* COBS: fbuf[0] is a code byte; the packet's first byte (its id) follows it
      * unless the code is 1 (then that byte is 0) */
@@ -128,6 +130,14 @@ static void fault_frame_end(void)
         f_counted++;
         drop = fault_drop_every && f_counted % fault_drop_every == 0;
         corrupt = !drop && fault_corrupt_every && f_counted % fault_corrupt_every == 0;
+        lose_byte = !drop && !corrupt && fault_byte_every && f_counted % fault_byte_every == 0;
+    }
+    if (lose_byte && fbuf_len >= 2) {
+        size_t at = (size_t)((f_bytes_lost * 5u) % (fbuf_len - 1u));
+        fault_log("lost a byte of", f_counted);
+        memmove(fbuf + at, fbuf + at + 1, fbuf_len - at - 1u);
+        fbuf_len--;
+        f_bytes_lost++;
     }
     if (drop) {
         f_dropped++;
@@ -560,6 +570,7 @@ static void usage(FILE *f)
           "  --eeprom FILE     EEPROM image: loaded at start when FILE exists, written at exit\n"
           "  --drop-tx-frame-every N  link fault: do not send every N-th board frame\n"
           "  --corrupt-tx-every N     link fault: flip one bit in every N-th board frame\n"
+          "  --drop-tx-byte-every N   link fault: lose one byte of every N-th board frame\n"
           "  --fault-msg ID    count only frames of packet id ID for the faults (0x82 telemetry)\n"
 #ifdef HAVE_PLANT
           "  --rig             attach the virtual rig (hil/plant) to the firmware's pins\n"
@@ -605,12 +616,15 @@ int main(int argc, char **argv)
         } else if (!strcmp(a, "--eeprom")) {
             if (++i >= argc) goto bad;
             eeprom_path = argv[i];
-        } else if (!strcmp(a, "--drop-tx-frame-every") || !strcmp(a, "--corrupt-tx-every")) {
+        } else if (!strcmp(a, "--drop-tx-frame-every") || !strcmp(a, "--corrupt-tx-every") ||
+                   !strcmp(a, "--drop-tx-byte-every")) {
             unsigned long v;
             if (i + 1 >= argc) goto bad;
             v = strtoul(argv[i + 1], NULL, 0);
             if (v < 1) goto bad;
-            if (a[2] == 'd') fault_drop_every = v; else fault_corrupt_every = v;
+            if (!strcmp(a, "--drop-tx-frame-every")) fault_drop_every = v;
+            else if (a[2] == 'c') fault_corrupt_every = v;
+            else fault_byte_every = v;
             faults_on = 1;
             i++;
         } else if (!strcmp(a, "--fault-msg")) {
@@ -892,7 +906,8 @@ int main(int argc, char **argv)
     }
     if (faults_on) {
         fprintf(stderr, "simboard: link faults: %llu frames sent by the firmware, %llu counted, "
-                "%llu dropped, %llu corrupted\n", f_frames, f_counted, f_dropped, f_corrupted);
+                "%llu dropped, %llu corrupted, %llu lost a byte\n", f_frames, f_counted, f_dropped,
+                f_corrupted, f_bytes_lost);
     }
     if (!g_quiet) {
         fprintf(stderr, "simboard: stack peak %u bytes, %ld bytes free; uart bytes dropped %llu\n",

@@ -55,9 +55,10 @@ def _faults(log: list[str]) -> tuple[dict[str, list[P.Packet]], dict[str, int]]:
             assert len(pk) == 1, line
             frames[m.group(1)].append(pk[0])
         m = re.match(r"simboard: link faults: (\d+) frames sent by the firmware, (\d+) counted, "
-                     r"(\d+) dropped, (\d+) corrupted$", line)
+                     r"(\d+) dropped, (\d+) corrupted, (\d+) lost a byte$", line)
         if m:
-            summary = dict(zip(("sent", "counted", "dropped", "corrupted"), map(int, m.groups())))
+            summary = dict(zip(("sent", "counted", "dropped", "corrupted", "lost_byte"),
+                               map(int, m.groups())))
     assert summary, f"no link-fault summary from simboard: {log[-5:]}"
     assert summary["dropped"] == len(frames["dropped"]), summary
     assert summary["corrupted"] == len(frames["corrupted"]), summary

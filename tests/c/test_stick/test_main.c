@@ -202,6 +202,28 @@ static void test_tanh_and_lugre_variants_brake_in_both_integrators(void)
     }
 }
 
+/* The synthesized encoder: floor-quantised, whole turns counted exactly. */
+void test_encoder_count_quantises_the_angle(void)
+{
+    ss_model *m = &g_model;
+    const float count = 6.28318530717958647692f / 2048.0f; /* rad per count */
+    body(m, SS_DRIVE_TORQUE, SS_INT_EULER);
+    TEST_ASSERT_EQUAL_INT32(0, ss_model_encoder_count(m, 0, 2048));
+    m->x[SS_X_THETA(m)] = 5.5f * count;
+    TEST_ASSERT_EQUAL_INT32(5, ss_model_encoder_count(m, 0, 2048));
+    m->x[SS_X_THETA(m)] = 0.5f * count;
+    m->turns = 3;
+    TEST_ASSERT_EQUAL_INT32(3 * 2048, ss_model_encoder_count(m, 0, 2048));
+    /* just below a whole turn backwards: -1 count, not 0 */
+    m->x[SS_X_THETA(m)] = 6.28318530717958647692f - 0.5f * count;
+    m->turns = -1;
+    TEST_ASSERT_EQUAL_INT32(-1, ss_model_encoder_count(m, 0, 2048));
+    /* 10^5 turns: the count keeps its last digit (the angle alone would not in float) */
+    m->x[SS_X_THETA(m)] = 7.5f * count;
+    m->turns = 100000;
+    TEST_ASSERT_EQUAL_INT32(100000L * 2048L + 7L, ss_model_encoder_count(m, 0, 2048));
+}
+
 int main(void)
 {
     UNITY_BEGIN();
@@ -212,5 +234,6 @@ int main(void)
     RUN_TEST(test_friction_only_removes_energy_rk4);
     RUN_TEST(test_friction_power_never_positive_in_stick_slip);
     RUN_TEST(test_tanh_and_lugre_variants_brake_in_both_integrators);
+    RUN_TEST(test_encoder_count_quantises_the_angle);
     return UNITY_END();
 }
