@@ -9,7 +9,9 @@
 #   make bench         benchmarks: table on stdout, out/bench.json
 #   make demo          simulate the rig and the 2-DOF drill string, then run
 #                      experiments/stickslip_55rpm.toml on the simulated board (firmware +
-#                      virtual rig, real time, ~20 s), record and plot it: figures in out/demo/
+#                      virtual rig, real time, ~20 s), record and plot it; then a HIL run of
+#                      the 2-DOF string (experiments/hil_ds2_stickslip.toml, real time, ~45 s)
+#                      checked against the host: figures and reports in out/demo/
 #   make clean         remove build outputs (keeps .venv/ and .pio-core/)
 #   make distclean     also remove .venv/ and .pio-core/
 
@@ -25,7 +27,8 @@ C_ENVS     := -e native -e native_double -e uno_sim
 # Re-run setup when its inputs change, or when the venv / core is gone.
 SETUP_INPUTS := tools/setup.sh tools/requirements.txt \
                 $(wildcard host/pyproject.toml host/setup.py host/setup.cfg \
-                           host/*/_build*.py sim_c/*.c sim_c/*.h)
+                           host/*/_build*.py sim_c/*.c sim_c/*.h \
+                           firmware/protocol.h)
 ifeq ($(wildcard $(PIO_CORE_DIR)/packages/tool-scons/.piopm),)
 SETUP_FORCE := FORCE
 endif
@@ -71,16 +74,20 @@ bench: setup $(OUT)/bin/simavr_run
 
 DEMO_EXP := experiments/stickslip_55rpm.toml
 DEMO_RUN := $(OUT)/demo/stickslip_55rpm
+DEMO_HIL := $(OUT)/demo/hil_ds2
 
-# demo also needs $(FW_HEX) and $(OUT)/bin/simboard: added in hil/board/board.mk (included
-# below, so its variables are not yet defined here)
+# demo also needs $(FW_HEX), out/firmware/hil.elf and $(OUT)/bin/simboard: added in
+# hil/board/board.mk (included below, so its variables are not yet defined here)
 demo: setup
 	$(VENV)/bin/stickslip simulate rig --duration 20 --out $(OUT)/demo/rig
 	$(VENV)/bin/stickslip simulate ds2 --duration 200 --out $(OUT)/demo/ds2
 	rm -rf $(DEMO_RUN)
 	$(VENV)/bin/stickslip run $(DEMO_EXP) --sim --out $(DEMO_RUN)
 	$(VENV)/bin/stickslip plot $(DEMO_RUN) --out $(DEMO_RUN).png
+	rm -rf $(DEMO_HIL)
+	$(VENV)/bin/stickslip hil experiments/hil_ds2_stickslip.toml --sim --out $(DEMO_HIL)
 	@echo "demo figures: $(OUT)/demo/rig.png $(OUT)/demo/ds2.png $(DEMO_RUN).png (recording $(DEMO_RUN)/)"
+	@echo "HIL report: $(DEMO_HIL)/report.md"
 
 # ---- cleaning -------------------------------------------------------------------
 clean:

@@ -7,6 +7,7 @@
  * encoded length, without the 0x00 delimiter. */
 uint8_t cobs_encode(const uint8_t *src, uint8_t n, uint8_t *dst);
 /* Decodes n bytes (no delimiter) into dst of size cap; returns the decoded
- * length, or -1 on a malformed input or overflow. */
+ * length, or -1 on a malformed input or overflow. dst may be src: every
+ * output byte is written behind the input byte it comes from. */
 int16_t cobs_decode(const uint8_t *src, uint8_t n, uint8_t *dst, uint8_t cap);
 #endif

@@ -1,19 +1,17 @@
-/* Rig firmware of the torsional stick-slip test rig (ATmega328P, 16 MHz).
+/* Firmware of the torsional stick-slip test rig (ATmega328P, 16 MHz).
  *
- * Foreground loop: on each 1 kHz Timer2 tick one control step (float) and,
- * when streaming, one telemetry frame; in between, received frames are
- * answered; otherwise the CPU sleeps (idle) until the next interrupt.
- * Interrupts only move bytes, count encoder edges and tick clocks. */
+ * Rig image: on each 1 kHz Timer2 tick one control step (float) and, when
+ * streaming, one telemetry frame. HIL image (FW_BUILD_HIL): on each Timer1
+ * tick one sim_c model step (hil.c); Timer2 is only the ms clock. In between,
+ * received frames are answered; otherwise the CPU sleeps (idle) until the
+ * next interrupt. Interrupts only move bytes, count edges and tick clocks. */
 #include <avr/interrupt.h>
 #include <avr/io.h>
 #include <avr/sleep.h>
 #include <avr/wdt.h>
 #include <string.h>
 
-#include "control.h"
-#include "encoder.h"
-#include "force.h"
-#include "motor.h"
+#include "config.h"
 #include "params.h"
 #include "protocol.h"
 #include "protocol_io.h"
@@ -22,6 +20,14 @@
 #include "telemetry.h"
 #include "timebase.h"
 #include "uart.h"
+#if FW_BUILD_HIL
+#include "hil.h"
+#else
+#include "control.h"
+#include "encoder.h"
+#include "force.h"
+#include "motor.h"
+#endif
 
 fw_state g;
 
@@ -29,38 +35,49 @@ uint16_t state_flags(void)
 {
     uint16_t f = (uint16_t)(g.flags | g.since_frame);
     if (g.streaming) f |= FW_F_STREAMING;
+#if !FW_BUILD_HIL
     if (g.speed_loop) f |= FW_F_SPEED_LOOP;
     if (g.force_loop) f |= FW_F_FORCE_LOOP;
     if (g.saturated) f |= FW_F_SATURATED;
+#endif
     return f;
 }
 
-int main(void)
+#if FW_BUILD_HIL
+static void loop(void)
 {
-    uint32_t last_ms;
-
-    memset(&g, 0, sizeof g);
-    g.reset_cause = safety_reset_cause();
-    if (params_load()) {
-        g.flags |= FW_F_EEPROM_DEFAULTS;
+    for (;;) {
+        uint8_t ms_tick, step;
+        cli(); /* hil_due reads the ISR's 16-bit tick count */
+        ms_tick = g_tick_flag;
+        step = hil_due();
+        if (!ms_tick && !step && !uart_rx_pending()) {
+            sleep_enable();
+            sei();
+            sleep_cpu();
+            sleep_disable();
+            continue;
+        }
+        g_tick_flag = 0;
+        sei();
+        wdt_reset();
+        if (step) {
+            hil_step();
+        }
+        if (ms_tick) {
+            hil_safety(ms_now());
+        }
+        if (uart_rx_pending()) {
+            proto_poll(ms_now());
+            hil_after_command();
+        }
     }
-    g.mode = FW_MODE_IDLE;
-    g.stream_div = 1;
-    g.servo_us = control_release_us();
+}
+#else
+static void loop(void)
+{
+    uint32_t last_ms = ms_now();
 
-    motor_init();
-    timebase_init(g.servo_us);
-    encoder_init();
-    force_init();
-    uart_init();
-    control_init();
-    control_all_off();
-    safety_init();
-    set_sleep_mode(SLEEP_MODE_IDLE);
-    sei();
-
-    last_ms = ms_now();
-    g.last_cmd_ms = last_ms;
     for (;;) {
         uint8_t tick;
         /* the wake-up path stays short: most wake-ups are TX and encoder
@@ -110,4 +127,34 @@ int main(void)
             proto_poll(last_ms);
         }
     }
+}
+#endif
+
+int main(void)
+{
+    memset(&g, 0, sizeof g);
+    g.reset_cause = safety_reset_cause();
+    if (params_load()) {
+        g.flags |= FW_F_EEPROM_DEFAULTS;
+    }
+    g.mode = FW_MODE_IDLE;
+    g.stream_div = 1;
+#if FW_BUILD_HIL
+    hil_init();
+#else
+    g.servo_us = control_release_us();
+    motor_init();
+    timebase_servo_init(g.servo_us);
+    encoder_init();
+    force_init();
+    control_init();
+    control_all_off();
+#endif
+    timebase_init();
+    uart_init();
+    safety_init();
+    set_sleep_mode(SLEEP_MODE_IDLE);
+    sei();
+    g.last_cmd_ms = ms_now();
+    loop();
 }

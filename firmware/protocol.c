@@ -4,9 +4,7 @@
 
 #include "cobs.h"
 #include "config.h"
-#include "control.h"
 #include "crc16.h"
-#include "motor.h"
 #include "params.h"
 #include "protocol.h"
 #include "protocol_io.h"
@@ -14,6 +12,12 @@
 #include "state.h"
 #include "timebase.h"
 #include "uart.h"
+#if FW_BUILD_HIL
+#include "hil.h"
+#else
+#include "control.h"
+#include "motor.h"
+#endif
 
 static uint8_t rx_frame[FW_MAX_FRAME];
 static uint8_t rx_len;
@@ -70,15 +74,22 @@ static void send(uint8_t id, uint8_t seq, const void *payload, uint8_t n)
     }
 }
 
-static void ack(uint8_t cmd, uint8_t seq, const void *reply, uint8_t n)
+/* the longest reply payload of the image */
+#if FW_BUILD_HIL
+#define REPLY_MAX sizeof(fw_hil_state)
+#else
+#define REPLY_MAX sizeof(fw_status)
+#endif
+
+void proto_ack(uint8_t cmd, uint8_t seq, const void *reply, uint8_t n)
 {
-    uint8_t buf[1 + sizeof(fw_status)];
+    uint8_t buf[1 + REPLY_MAX];
     buf[0] = cmd;
     memcpy(buf + 1, reply, n);
     send(FW_MSG_ACK, seq, buf, (uint8_t)(n + 1u));
 }
 
-static void nack(uint8_t cmd, uint8_t seq, uint8_t err, uint8_t field, float lo, float hi)
+void proto_nack(uint8_t cmd, uint8_t seq, uint8_t err, uint8_t field, float lo, float hi)
 {
     fw_nack m;
     m.cmd = cmd;
@@ -89,22 +100,13 @@ static void nack(uint8_t cmd, uint8_t seq, uint8_t err, uint8_t field, float lo,
     send(FW_MSG_NACK, seq, &m, sizeof m);
 }
 
-static float get_f32(const uint8_t *p)
-{
-    float v;
-    memcpy(&v, p, sizeof v);
-    return v;
-}
-
-static uint8_t in_range(float v, float lo, float hi)
-{
-    return v >= lo && v <= hi; /* NaN fails */
-}
-
-static uint8_t motor_active(void)
-{
-    return g.duty != 0 || g.duty_cmd != 0 || g.speed_loop || g.force_loop;
-}
+#if FW_BUILD_HIL
+#define STEP_RATE_HZ hil_rate_hz()
+#define BUSY() hil_running() /* EEPROM writes would stall the steps */
+#else
+#define STEP_RATE_HZ CONTROL_RATE_HZ
+#define BUSY() (g.duty != 0 || g.duty_cmd != 0 || g.speed_loop || g.force_loop)
+#endif
 
 /* expected payload length of each command, 0xFF: unknown id */
 static uint8_t cmd_len(uint8_t id)
@@ -113,14 +115,16 @@ static uint8_t cmd_len(uint8_t id)
     case FW_CMD_PING: case FW_CMD_VERSION: case FW_CMD_SAVE_PARAMS: case FW_CMD_CAL_TARE:
     case FW_CMD_STATUS: case FW_CMD_STOP:
         return 0;
-    case FW_CMD_SET_MODE: case FW_CMD_GET_PARAM:
+    case FW_CMD_SET_MODE: case FW_CMD_GET_PARAM: case FW_CMD_HIL_STATE:
         return 1;
     case FW_CMD_SET_DUTY:
         return 2;
     case FW_CMD_STREAM:
         return sizeof(fw_stream);
-    case FW_CMD_SET_SPEED: case FW_CMD_SET_FORCE: case FW_CMD_CAL_GAIN:
+    case FW_CMD_SET_SPEED: case FW_CMD_SET_FORCE: case FW_CMD_CAL_GAIN: case FW_CMD_HIL_RUN:
         return 4;
+    case FW_CMD_HIL_CONFIG:
+        return sizeof(fw_hil_config);
     case FW_CMD_SET_PARAM:
         return sizeof(fw_param_value);
     default:
@@ -132,106 +136,133 @@ static void dispatch(uint8_t id, uint8_t seq, const uint8_t *pl, uint8_t n, uint
 {
     uint8_t want = cmd_len(id);
     if (want == 0xFF) {
-        nack(id, seq, FW_E_UNKNOWN_CMD, 0, 0.0f, 0.0f);
+        proto_nack(id, seq, FW_E_UNKNOWN_CMD, 0, 0.0f, 0.0f);
         return;
     }
     safety_host_alive(now_ms);
     if (n != want) {
-        nack(id, seq, FW_E_BAD_LENGTH, 0, (float)want, (float)want);
+        proto_nack(id, seq, FW_E_BAD_LENGTH, 0, (float)want, (float)want);
         return;
     }
     switch (id) {
     case FW_CMD_PING:
-        ack(id, seq, NULL, 0);
+        proto_ack(id, seq, NULL, 0);
         break;
     case FW_CMD_VERSION: {
         fw_version v;
+#ifdef FW_TEST_PROTOCOL /* test build only: claims another protocol version */
+        v.protocol = FW_TEST_PROTOCOL;
+#else
         v.protocol = FW_PROTOCOL_VERSION;
+#endif
         v.fw_major = FW_VERSION_MAJOR;
         v.fw_minor = FW_VERSION_MINOR;
         v.mode = g.mode;
         v.build_id = FW_BUILD_ID;
         v.reset_cause = g.reset_cause;
         v.n_params = FW_PARAM_COUNT;
-        ack(id, seq, &v, sizeof v);
+        v.image = FW_BUILD_HIL ? FW_IMAGE_HIL : FW_IMAGE_RIG;
+        proto_ack(id, seq, &v, sizeof v);
         break;
     }
     case FW_CMD_SET_MODE:
-        if (pl[0] > FW_MODE_RIG) { /* HIL mode: issue 4, not in this build */
-            nack(id, seq, FW_E_RANGE, 0, 0.0f, (float)FW_MODE_RIG);
+        if (pl[0] > FW_MODE_HIL) {
+            proto_nack(id, seq, FW_E_RANGE, 0, 0.0f, (float)FW_MODE_HIL);
+            break;
+        }
+        if (pl[0] == (FW_BUILD_HIL ? FW_MODE_RIG : FW_MODE_HIL)) { /* the other image's mode */
+            proto_nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
             break;
         }
         if (pl[0] == FW_MODE_IDLE) {
+#if FW_BUILD_HIL
+            hil_mode_idle();
+#else
             control_all_off();
+#endif
             safety_clear();
         }
         g.mode = pl[0];
         safety_clear_timeout();
-        ack(id, seq, &g.mode, 1);
+        proto_ack(id, seq, &g.mode, 1);
+        break;
+#if FW_BUILD_HIL
+    case FW_CMD_SET_DUTY: case FW_CMD_SET_SPEED: case FW_CMD_SET_FORCE:
+    case FW_CMD_HIL_CONFIG: case FW_CMD_HIL_RUN: case FW_CMD_HIL_STATE:
+        hil_command(id, seq, pl);
+        break;
+#else
+    case FW_CMD_HIL_CONFIG: case FW_CMD_HIL_RUN: case FW_CMD_HIL_STATE:
+        proto_nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f); /* HIL image only */
         break;
     case FW_CMD_SET_DUTY: {
         int16_t d;
         memcpy(&d, pl, 2);
         if (d < -32767) {
-            nack(id, seq, FW_E_RANGE, 0, -32767.0f, 32767.0f);
+            proto_nack(id, seq, FW_E_RANGE, 0, -32767.0f, 32767.0f);
         } else if (g.mode != FW_MODE_RIG || (g.flags & FW_F_OVERSPEED)) {
-            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
+            proto_nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
         } else {
             g.speed_loop = 0;
             g.speed_sp = 0.0f;
             g.duty_cmd = d;
             g.duty = motor_set(d);
             safety_clear_timeout();
-            ack(id, seq, &g.duty, 2);
+            proto_ack(id, seq, &g.duty, 2);
         }
         break;
     }
     case FW_CMD_SET_SPEED: {
-        float v = get_f32(pl);
+        float v = proto_f32(pl);
         float lim = P(OVERSPEED_RPM);
-        if (!in_range(v, -lim, lim)) {
-            nack(id, seq, FW_E_RANGE, 0, -lim, lim);
+        if (!proto_in_range(v, -lim, lim)) {
+            proto_nack(id, seq, FW_E_RANGE, 0, -lim, lim);
         } else if (g.mode != FW_MODE_RIG || (g.flags & FW_F_OVERSPEED)) {
-            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
+            proto_nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
         } else {
             control_start_speed(v);
             safety_clear_timeout();
-            ack(id, seq, &g.speed_sp, 4);
+            proto_ack(id, seq, &g.speed_sp, 4);
         }
         break;
     }
     case FW_CMD_SET_FORCE: {
-        float v = get_f32(pl);
+        float v = proto_f32(pl);
         float lim = P(MAX_FORCE);
-        if (!in_range(v, 0.0f, lim)) {
-            nack(id, seq, FW_E_RANGE, 0, 0.0f, lim);
+        if (!proto_in_range(v, 0.0f, lim)) {
+            proto_nack(id, seq, FW_E_RANGE, 0, 0.0f, lim);
         } else if (g.mode != FW_MODE_RIG || (g.flags & FW_F_OVERSPEED)) {
-            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
+            proto_nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f);
         } else {
             control_start_force(v);
             safety_clear_timeout();
-            ack(id, seq, &g.force_sp, 4);
+            proto_ack(id, seq, &g.force_sp, 4);
         }
         break;
     }
+#endif
     case FW_CMD_STREAM: {
         fw_stream s;
+        uint16_t rate = STEP_RATE_HZ, max_hz = rate < 1000u ? rate : 1000u;
         memcpy(&s, pl, sizeof s);
         if (s.on > 1) {
-            nack(id, seq, FW_E_RANGE, 0, 0.0f, 1.0f);
-        } else if (s.on && (s.rate_hz < 1 || s.rate_hz > CONTROL_RATE_HZ ||
-                            CONTROL_RATE_HZ % s.rate_hz != 0)) {
-            /* must divide the control rate: 1, 2, 4, 5, 8, 10, ... 500, 1000 */
-            nack(id, seq, FW_E_RANGE, 1, 1.0f, (float)CONTROL_RATE_HZ);
+            proto_nack(id, seq, FW_E_RANGE, 0, 0.0f, 1.0f);
+        } else if (s.on && (s.rate_hz < 1 || s.rate_hz > max_hz || rate % s.rate_hz != 0)) {
+            /* must divide the step rate (rig: 1, 2, 4, 5, 8, 10, ... 500, 1000) */
+            proto_nack(id, seq, FW_E_RANGE, 1, 1.0f, (float)max_hz);
         } else {
             g.streaming = s.on;
             if (s.on) {
-                g.stream_div = (uint16_t)(CONTROL_RATE_HZ / s.rate_hz);
+                g.stream_hz = s.rate_hz;
+                g.stream_div = (uint16_t)(rate / s.rate_hz);
                 g.stream_cnt = 0;
+#if FW_BUILD_HIL
+                hil_stream_restart();
+#endif
             } else {
                 s.rate_hz = 0;
             }
-            ack(id, seq, &s, sizeof s);
+            proto_ack(id, seq, &s, sizeof s);
         }
         break;
     }
@@ -240,58 +271,64 @@ static void dispatch(uint8_t id, uint8_t seq, const uint8_t *pl, uint8_t n, uint
         fw_param_value pv;
         pv.id = pl[0];
         if (pv.id >= FW_PARAM_COUNT) {
-            nack(id, seq, FW_E_UNKNOWN_PARAM, pv.id, 0.0f, (float)(FW_PARAM_COUNT - 1));
+            proto_nack(id, seq, FW_E_UNKNOWN_PARAM, pv.id, 0.0f, (float)(FW_PARAM_COUNT - 1));
             break;
         }
         if (id == FW_CMD_SET_PARAM) {
             float lo, hi;
-            float v = get_f32(pl + 1);
+            float v = proto_f32(pl + 1);
             if (params_set(pv.id, v) != 0) {
                 params_range(pv.id, &lo, &hi);
-                nack(id, seq, FW_E_RANGE, pv.id, lo, hi);
+                proto_nack(id, seq, FW_E_RANGE, pv.id, lo, hi);
                 break;
             }
         }
         pv.value = g_param[pv.id];
-        ack(id, seq, &pv, sizeof pv);
+        proto_ack(id, seq, &pv, sizeof pv);
         break;
     }
     case FW_CMD_SAVE_PARAMS:
-        if (motor_active()) {
-            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f); /* EEPROM writes stall the loop */
+        if (BUSY()) {
+            proto_nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f); /* EEPROM writes stall the loop */
         } else if (params_save() != 0) {
-            nack(id, seq, FW_E_EEPROM, 0, 0.0f, 0.0f);
+            proto_nack(id, seq, FW_E_EEPROM, 0, 0.0f, 0.0f);
         } else {
             g.flags &= (uint16_t)~FW_F_EEPROM_DEFAULTS;
-            ack(id, seq, NULL, 0);
+            proto_ack(id, seq, NULL, 0);
         }
         break;
+#if FW_BUILD_HIL
+    case FW_CMD_CAL_TARE: case FW_CMD_CAL_GAIN:
+        proto_nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f); /* no load cell */
+        break;
+#else
     case FW_CMD_CAL_TARE: {
         float lo, hi;
         float m = control_adc_mean();
         if (params_set(FW_P_FORCE_OFFSET, m) != 0) {
             params_range(FW_P_FORCE_OFFSET, &lo, &hi);
-            nack(id, seq, FW_E_RANGE, FW_P_FORCE_OFFSET, lo, hi);
+            proto_nack(id, seq, FW_E_RANGE, FW_P_FORCE_OFFSET, lo, hi);
         } else {
-            ack(id, seq, &g_param[FW_P_FORCE_OFFSET], 4);
+            proto_ack(id, seq, &g_param[FW_P_FORCE_OFFSET], 4);
         }
         break;
     }
     case FW_CMD_CAL_GAIN: {
-        float load = get_f32(pl);
+        float load = proto_f32(pl);
         float d = control_adc_mean() - P(FORCE_OFFSET);
         float lo, hi;
         params_range(FW_P_FORCE_GAIN, &lo, &hi);
         if (!(d >= 1.0f)) {
-            nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f); /* no load seen above the tare */
-        } else if (!in_range(load, lo * d, hi * d)) {
-            nack(id, seq, FW_E_RANGE, 0, lo * d, hi * d);
+            proto_nack(id, seq, FW_E_STATE, 0, 0.0f, 0.0f); /* no load seen above the tare */
+        } else if (!proto_in_range(load, lo * d, hi * d)) {
+            proto_nack(id, seq, FW_E_RANGE, 0, lo * d, hi * d);
         } else {
             g_param[FW_P_FORCE_GAIN] = load / d;
-            ack(id, seq, &g_param[FW_P_FORCE_GAIN], 4);
+            proto_ack(id, seq, &g_param[FW_P_FORCE_GAIN], 4);
         }
         break;
     }
+#endif
     case FW_CMD_STATUS: {
         fw_status s;
         s.flags = state_flags();
@@ -305,13 +342,17 @@ static void dispatch(uint8_t id, uint8_t seq, const uint8_t *pl, uint8_t n, uint
         s.worst_step_cycles = g.worst_step_cycles;
         s.speed_setpoint_rpm = g.speed_sp;
         s.force_setpoint_n = g.force_sp;
-        ack(id, seq, &s, sizeof s);
+        proto_ack(id, seq, &s, sizeof s);
         break;
     }
     case FW_CMD_STOP:
+#if FW_BUILD_HIL
+        hil_inputs_off();
+#else
         control_all_off();
+#endif
         safety_clear();
-        ack(id, seq, NULL, 0);
+        proto_ack(id, seq, NULL, 0);
         break;
     default:
         break;
@@ -320,24 +361,24 @@ static void dispatch(uint8_t id, uint8_t seq, const uint8_t *pl, uint8_t n, uint
 
 static void handle_frame(uint32_t now_ms)
 {
-    uint8_t pkt[FW_MAX_PACKET];
+    uint8_t *pkt = rx_frame; /* decoded in place: 100 bytes less stack */
     int16_t n;
     uint16_t crc;
     if (rx_overlong) {
         g.rx_errors++;
-        nack(0, 0, FW_E_BAD_FRAME, 0, 0.0f, 0.0f);
+        proto_nack(0, 0, FW_E_BAD_FRAME, 0, 0.0f, 0.0f);
         return;
     }
-    n = cobs_decode(rx_frame, rx_len, pkt, sizeof pkt);
+    n = cobs_decode(rx_frame, rx_len, pkt, FW_MAX_PACKET);
     if (n < 4) {
         g.rx_errors++;
-        nack(0, 0, FW_E_BAD_FRAME, 0, 0.0f, 0.0f);
+        proto_nack(0, 0, FW_E_BAD_FRAME, 0, 0.0f, 0.0f);
         return;
     }
     crc = crc16_update(CRC16_INIT, pkt, (uint8_t)(n - 2));
     if (pkt[n - 2] != (uint8_t)crc || pkt[n - 1] != (uint8_t)(crc >> 8)) {
         g.rx_errors++;
-        nack(0, 0, FW_E_BAD_CRC, 0, 0.0f, 0.0f);
+        proto_nack(0, 0, FW_E_BAD_CRC, 0, 0.0f, 0.0f);
         return;
     }
     dispatch(pkt[0], pkt[1], pkt + 2, (uint8_t)(n - 4), now_ms);

@@ -25,11 +25,12 @@
 #endif
 
 enum fw_limits {
-    FW_PROTOCOL_VERSION = 1,
+    FW_PROTOCOL_VERSION = 2,
     FW_MAX_PAYLOAD = 96,  /* bytes of payload in one packet */
     FW_MAX_PACKET = 100,  /* id + seq + payload + crc */
     FW_MAX_FRAME = 102,   /* COBS-encoded packet + delimiter */
-    FW_BAUD = 1000000     /* 1 Mbaud: 0 % error at 16 MHz with U2X (UBRR0 = 1) */
+    FW_KBAUD = 1000       /* UART rate in kbaud (1 Mbaud: 0 % error at 16 MHz with U2X);
+                             kbaud keeps the constant inside a 16-bit int */
 };
 
 /* Command ids, host -> board. */
@@ -47,14 +48,20 @@ enum fw_cmd {
     FW_CMD_CAL_TARE = 0x0B,    /* -> ACK f32 new zero offset, ADC counts */
     FW_CMD_CAL_GAIN = 0x0C,    /* f32 known load now on the sensor, N -> ACK f32 gain, N/count */
     FW_CMD_STATUS = 0x0D,      /* -> ACK fw_status */
-    FW_CMD_STOP = 0x0E         /* motor off, brake released, set-points cleared -> ACK */
+    FW_CMD_STOP = 0x0E,        /* motor off, brake released, set-points cleared -> ACK */
+    /* HIL image only (the rig image answers FW_E_STATE): */
+    FW_CMD_HIL_CONFIG = 0x0F,  /* fw_hil_config -> ACK fw_hil_config applied; model at rest, paused */
+    FW_CMD_HIL_RUN = 0x10,     /* u32 steps: 0 pause, FW_HIL_RUN_FREE run on, else run that many
+                                  then pause -> ACK fw_hil_run */
+    FW_CMD_HIL_STATE = 0x11    /* u8 offset into x -> ACK fw_hil_state (the state now) */
 };
 
 /* Message ids, board -> host. */
 enum fw_msg {
     FW_MSG_ACK = 0x80,       /* u8 command id, then the command's reply payload */
     FW_MSG_NACK = 0x81,      /* fw_nack */
-    FW_MSG_TELEMETRY = 0x82  /* fw_telemetry */
+    FW_MSG_TELEMETRY = 0x82, /* fw_telemetry (rig image) */
+    FW_MSG_HIL_TELEMETRY = 0x83 /* fw_hil_telemetry (HIL image) */
 };
 
 /* NACK error codes. */
@@ -71,9 +78,30 @@ enum fw_error {
 
 enum fw_mode {
     FW_MODE_IDLE = 0, /* motor off, brake released */
-    FW_MODE_RIG = 1,  /* real I/O: duty or speed PI, brake-force PI */
-    FW_MODE_HIL = 2   /* the board simulates the drill string (issue 4) */
+    FW_MODE_RIG = 1,  /* real I/O: duty or speed PI, brake-force PI (rig image) */
+    FW_MODE_HIL = 2   /* the board steps a sim_c model against the host (HIL image) */
 };
+
+/* Firmware images built from firmware/ (fw_version.image). Both do not fit
+ * the 32 KB part together: rig I/O + sim_c measured 31 KB before any HIL code. */
+enum fw_image {
+    FW_IMAGE_RIG = 1, /* real I/O: H-bridge, brake servo, encoders, load cell */
+    FW_IMAGE_HIL = 2  /* HIL: sim_c on its own timer, synthesized sensors */
+};
+
+/* HIL models (fw_hil_config.model). Parameters are sim_c's defaults
+ * (ss_rig_defaults, ss_ds2_defaults, ss_dsn_defaults), compiled in. */
+enum fw_hil_model {
+    FW_HIL_RIG = 0, /* the reduced-scale rig: SET_DUTY (motor), SET_FORCE (brake normal force, N) */
+    FW_HIL_DS2 = 1, /* 2-DOF drill string: SET_SPEED (surface RPM), SET_FORCE (WOB, N) */
+    FW_HIL_DSN = 2  /* N-DOF drill string, n_dof inertias: SET_SPEED, SET_FORCE as DS2 */
+};
+
+enum fw_hil_limits {
+    FW_HIL_STATE_CHUNK = 16, /* x values in one fw_hil_state reply */
+    FW_HIL_TLM_X = 10        /* x values in one fw_hil_telemetry frame */
+};
+#define FW_HIL_RUN_FREE 0xFFFFFFFFUL
 
 /* Status flags (fw_telemetry.flags, fw_status.flags). */
 enum fw_flag {
@@ -103,8 +131,8 @@ enum fw_reset {
     X(SPEED_KP, 0, "duty/RPM", 0.004f, 0.0f, 1.0f)                                 \
     X(SPEED_KI, 1, "duty/(RPM s)", 0.02f, 0.0f, 10.0f)                             \
     X(SPEED_RAMP, 2, "RPM/s", 200.0f, 1.0f, 1.0e4f)                                \
-    X(FORCE_KP, 3, "us/N", 5.0f, 0.0f, 200.0f)                                     \
-    X(FORCE_KI, 4, "us/(N s)", 40.0f, 0.0f, 2000.0f)                               \
+    X(FORCE_KP, 3, "us/N", 10.0f, 0.0f, 200.0f)                                    \
+    X(FORCE_KI, 4, "us/(N s)", 300.0f, 0.0f, 2000.0f)                              \
     X(SERVO_MIN_US, 5, "us", 1000.0f, 500.0f, 2500.0f)                             \
     X(SERVO_MAX_US, 6, "us", 2000.0f, 500.0f, 2500.0f)                             \
     X(FORCE_OFFSET, 7, "ADC counts", 0.0f, -1024.0f, 1024.0f)                      \
@@ -128,11 +156,13 @@ typedef struct FW_PACKED {
     uint32_t build_id;   /* first 8 hex digits of the git commit, 0 if unknown */
     uint8_t reset_cause; /* fw_reset bits of the last reset */
     uint8_t n_params;    /* FW_PARAM_COUNT */
+    uint8_t image;       /* fw_image */
 } fw_version;
 
 typedef struct FW_PACKED {
     uint8_t on;         /* 0 stop, 1 start */
-    uint16_t rate_hz;   /* 1..1000, a divisor of the control rate */
+    uint16_t rate_hz;   /* 1..1000 and at most the step rate, which it must divide
+                           (rig image: 1 kHz control step; HIL image: fw_hil_config.rate_hz) */
 } fw_stream;
 
 typedef struct FW_PACKED {
@@ -160,6 +190,64 @@ typedef struct FW_PACKED {
     float speed_setpoint_rpm;
     float force_setpoint_n;
 } fw_status;
+
+/* ---- HIL image ---------------------------------------------------------
+ * The board steps one sim_c model (float, symplectic Euler, stick switch,
+ * h = 1.0f / rate_hz) on Timer1 while it runs. Inputs from SET_DUTY, SET_SPEED,
+ * SET_FORCE (and STOP, or the host-silence timeout, which zero them) take
+ * effect at the next step boundary; every frame says from which step the
+ * inputs it reports apply, so the host can replay exactly what the board did.
+ * Steps are never skipped: a tick that comes while a step still runs is an
+ * overrun (counted in fw_status.overruns, flagged FW_F_OVERRUN) and the model
+ * falls behind the board clock. */
+typedef struct FW_PACKED {
+    uint8_t model;    /* fw_hil_model */
+    uint8_t n_dof;    /* inertias of FW_HIL_DSN, 2..the build's largest (NACK gives it);
+                         ignored (reported as the model's n) for the others */
+    uint16_t rate_hz; /* step rate: 2000000 / rate_hz must be an integer (Timer1 at 2 MHz) */
+} fw_hil_config;
+
+typedef struct FW_PACKED {
+    uint32_t step;    /* model steps taken so far */
+    uint32_t target;  /* step at which it pauses, FW_HIL_RUN_FREE when running on */
+} fw_hil_run;
+
+typedef struct FW_PACKED {
+    uint32_t step;     /* model steps taken: the state below is after this many */
+    uint8_t model;     /* fw_hil_model */
+    uint8_t n;         /* inertias */
+    uint8_t nx;        /* state values (2 n + 4, ss_model.h) */
+    uint8_t x_off;     /* first value below: x[x_off] */
+    uint8_t x_count;   /* values filled below (0..FW_HIL_STATE_CHUNK) */
+    int8_t slip_dir;   /* ss_model.slip_dir */
+    uint8_t stuck;     /* ss_model.stuck */
+    uint8_t running;   /* 1 while stepping */
+    int32_t turns;     /* ss_model.turns */
+    float u;           /* drive input in use: duty -1..1 (rig) or rad/s (strings) */
+    float normal;      /* normal force / WOB in use, N */
+    float x[FW_HIL_STATE_CHUNK];
+} fw_hil_state;
+
+/* One HIL step's synthesized sensors and part of the model state. */
+typedef struct FW_PACKED {
+    uint32_t step;        /* model steps taken (the state is after this many) */
+    uint32_t t_us;        /* board clock when the step began, us (Timer2 ms + count) */
+    int32_t count_top;    /* encoder on inertia 0 (rig: motor; strings: top), CPR_MOTOR counts,
+                             ss_model_encoder_count */
+    int32_t count_bit;    /* encoder on the last inertia (rig: rotor 1; strings: bit), CPR_ROTOR */
+    float force;          /* load-cell reading of the normal force, N: quantised to whole ADC
+                             counts through FORCE_GAIN (offset 0) */
+    float u;              /* drive input in use (fw_hil_state.u) */
+    float normal;         /* normal force / WOB in use, N */
+    uint32_t input_step;  /* u and normal apply from the step after this many steps */
+    uint16_t step_cycles; /* CPU cycles of this step (8-cycle resolution) */
+    uint16_t flags;       /* fw_flag */
+    int8_t slip_dir;
+    uint8_t stuck;
+    uint8_t x_off;        /* x[x_off .. x_off + x_count - 1] follow; x_off advances each frame */
+    uint8_t x_count;      /* when nx > FW_HIL_TLM_X, so that consecutive frames cover all of x */
+    float x[FW_HIL_TLM_X];
+} fw_hil_telemetry;
 
 /* One control step's measurements. Angles are encoder counts (x4 decoding);
  * speeds come from edge timestamps. */

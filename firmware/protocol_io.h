@@ -2,6 +2,7 @@
 #ifndef FW_PROTOCOL_IO_H
 #define FW_PROTOCOL_IO_H
 #include <stdint.h>
+#include <string.h>
 
 /* Handles the received bytes; answers each complete frame. */
 void proto_poll(uint32_t now_ms);
@@ -10,4 +11,21 @@ void proto_poll(uint32_t now_ms);
  * free after it. Returns 1 when queued, 0 when it did not fit (nothing
  * written). Payloads up to FW_MAX_PAYLOAD bytes. */
 uint8_t proto_queue(uint8_t id, uint8_t seq, const void *payload, uint8_t n, uint8_t reserve);
+/* Replies (wait for TX room): ACK with the command's reply payload, NACK
+ * with the field and the allowed range (FW_E_RANGE). */
+void proto_ack(uint8_t cmd, uint8_t seq, const void *reply, uint8_t n);
+void proto_nack(uint8_t cmd, uint8_t seq, uint8_t err, uint8_t field, float lo, float hi);
+
+/* A little-endian f32 field of a payload. */
+static inline float proto_f32(const uint8_t *p)
+{
+    float v;
+    memcpy(&v, p, sizeof v);
+    return v;
+}
+
+static inline uint8_t proto_in_range(float v, float lo, float hi)
+{
+    return v >= lo && v <= hi; /* NaN fails */
+}
 #endif

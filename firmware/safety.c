@@ -5,9 +5,11 @@
 #include <math.h>
 
 #include "config.h"
-#include "control.h"
 #include "params.h"
 #include "state.h"
+#if !FW_BUILD_HIL
+#include "control.h"
+#endif
 
 static uint8_t mcusr_copy __attribute__((section(".noinit")));
 
@@ -51,6 +53,12 @@ void safety_clear_timeout(void)
     g.flags &= (uint16_t)~FW_F_TIMEOUT;
 }
 
+uint8_t safety_host_silent(uint32_t now_ms)
+{
+    return (uint32_t)(now_ms - g.last_cmd_ms) > (uint32_t)P(TIMEOUT_MS);
+}
+
+#if !FW_BUILD_HIL
 static uint8_t active(void)
 {
     return g.duty_cmd != 0 || g.speed_loop || g.force_loop || g.duty != 0;
@@ -65,7 +73,7 @@ uint8_t safety_check(uint32_t now_ms)
             control_all_off();
         }
     }
-    if (active() && (uint32_t)(now_ms - g.last_cmd_ms) > (uint32_t)P(TIMEOUT_MS)) {
+    if (active() && safety_host_silent(now_ms)) {
         g.flags |= FW_F_TIMEOUT;
         control_all_off();
     }
@@ -77,3 +85,4 @@ uint8_t safety_check(uint32_t now_ms)
     }
     return 0;
 }
+#endif

@@ -1,10 +1,14 @@
 /* The firmware's shared state: written by the foreground only (ISRs have
- * their own variables in uart.c, encoder.c, timebase.c). */
+ * their own variables in uart.c, encoder.c, timebase.c, hil.c). Rig-only
+ * fields are left out of the HIL image (its model state is in hil.c). */
 #ifndef FW_STATE_H
 #define FW_STATE_H
 #include <stdint.h>
 
+#include "config.h"
+#if !FW_BUILD_HIL
 #include "encoder.h"
+#endif
 
 typedef struct {
     uint8_t mode;        /* fw_mode */
@@ -13,17 +17,20 @@ typedef struct {
     uint16_t since_frame; /* OVERRUN, TX_DROP since the last telemetry frame */
 
     /* commands */
-    int16_t duty_cmd;   /* open-loop duty, q15 */
-    uint8_t speed_loop; /* motor under the speed PI */
-    uint8_t force_loop; /* brake under the force PI */
     float speed_sp;     /* RPM */
     float force_sp;     /* N */
 
     /* streaming */
     uint8_t streaming;
-    uint16_t stream_div;
+    uint16_t stream_hz;
+    uint16_t stream_div; /* steps per frame */
     uint16_t stream_cnt;
     uint8_t tlm_seq;
+
+#if !FW_BUILD_HIL
+    int16_t duty_cmd;   /* open-loop duty, q15 */
+    uint8_t speed_loop; /* motor under the speed PI */
+    uint8_t force_loop; /* brake under the force PI */
 
     /* measurements and outputs of the last step */
     int32_t count[ENC_N];
@@ -33,10 +40,11 @@ typedef struct {
     int16_t duty;      /* applied, q15 */
     uint16_t servo_us; /* applied */
     uint8_t saturated;
+    uint32_t t_step_us;
+#endif
 
     /* counters */
     uint32_t steps;
-    uint32_t t_step_us;
     uint16_t overruns;
     uint16_t rx_errors;
     uint16_t tx_dropped;

@@ -6,16 +6,33 @@
 #include "state.h"
 #include "uart.h"
 
+uint8_t telemetry_due(void)
+{
+    if (!g.streaming || ++g.stream_cnt < g.stream_div) {
+        return 0;
+    }
+    g.stream_cnt = 0;
+    return 1;
+}
+
+void telemetry_send(uint8_t id, const void *frame, uint8_t n)
+{
+    if (!proto_queue(id, g.tlm_seq, frame, n, TX_REPLY_RESERVE)) {
+        g.tx_dropped++;
+        g.since_frame |= FW_F_TX_DROP;
+        return;
+    }
+    g.tlm_seq++;
+    g.since_frame = 0;
+}
+
+#if !FW_BUILD_HIL
 void telemetry_step(void)
 {
     fw_telemetry t;
-    if (!g.streaming) {
+    if (!telemetry_due()) {
         return;
     }
-    if (++g.stream_cnt < g.stream_div) {
-        return;
-    }
-    g.stream_cnt = 0;
     t.step = g.steps;
     t.t_us = g.t_step_us;
     t.count_motor = g.count[ENC_MOTOR];
@@ -26,11 +43,6 @@ void telemetry_step(void)
     t.duty = g.duty;
     t.servo_us = g.servo_us;
     t.flags = state_flags();
-    if (!proto_queue(FW_MSG_TELEMETRY, g.tlm_seq, &t, sizeof t, TX_REPLY_RESERVE)) {
-        g.tx_dropped++;
-        g.since_frame |= FW_F_TX_DROP;
-        return;
-    }
-    g.tlm_seq++;
-    g.since_frame = 0;
+    telemetry_send(FW_MSG_TELEMETRY, &t, sizeof t);
 }
+#endif

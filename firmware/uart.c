@@ -5,6 +5,7 @@
 #include <util/atomic.h>
 
 #include "config.h"
+#include "protocol.h"
 
 #define RX_MASK ((uint8_t)(UART_RX_SIZE - 1u))
 #define TX_MASK ((uint8_t)(UART_TX_SIZE - 1u))
@@ -27,7 +28,7 @@ void uart_init(void)
      * UCSR0B is written once, with TXEN0 set (simavr quirk). */
     UCSR0A = (uint8_t)(1u << U2X0);
     UBRR0H = 0;
-    UBRR0L = 1; /* 16 MHz / (8 * (1 + 1)) = 1 Mbaud, 0 % error */
+    UBRR0L = (uint8_t)(F_CPU / (8000UL * FW_KBAUD) - 1u); /* 16 MHz / (8 * (1 + 1)) = 1 Mbaud */
     UCSR0C = (uint8_t)((1u << UCSZ01) | (1u << UCSZ00)); /* 8N1 */
     UCSR0B = (uint8_t)((1u << RXEN0) | (1u << TXEN0) | (1u << RXCIE0));
 }

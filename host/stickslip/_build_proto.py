@@ -44,6 +44,7 @@ const fw_host_param_info *fw_host_param_table(void);
 int fw_host_param_table_len(void);
 const char *fw_host_header_hash(void);
 int fw_host_sizeof_packed(const char *name);
+#define FW_HIL_RUN_FREE ...
 """
 
 PARAM_TABLE_SRC = r"""
@@ -69,6 +70,7 @@ int fw_host_sizeof_packed(const char *name)
 {
 #define S(t) if (strcmp(name, #t) == 0) return (int)sizeof(t);
     S(fw_version) S(fw_stream) S(fw_param_value) S(fw_nack) S(fw_status) S(fw_telemetry)
+    S(fw_hil_config) S(fw_hil_run) S(fw_hil_state) S(fw_hil_telemetry)
 #undef S
     return -1;
 }

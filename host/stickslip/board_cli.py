@@ -74,15 +74,17 @@ def flash(args: argparse.Namespace) -> int:
 
 
 @contextlib.contextmanager
-def board_port(args: argparse.Namespace) -> Iterator[str]:
-    """The port to use: --port as given, or a simulated board started for it."""
+def board_port(args: argparse.Namespace, elf: Path | None = None,
+               options: tuple[str, ...] = ("--rig", "--quiet", "--realtime")) -> Iterator[str]:
+    """The port to use: --port as given, or a simulated board started for it
+    (by default the rig image with the virtual rig, paced to the wall clock
+    like a real board)."""
     if args.port:
         yield args.port
         return
     from .simboard import SimBoard
 
-    # paced to the wall clock, like a real board
-    with SimBoard(options=["--rig", "--quiet", "--realtime"]) as sb:
+    with SimBoard(elf, options=list(options)) as sb:
         assert sb.port is not None
         yield sb.port
 

@@ -56,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
     from . import recording_plot
 
     recording_plot.add_parser(sub)
+    from . import hil_cli
+
+    hil_cli.add_parser(sub)
     return ap
 
 
@@ -136,6 +139,10 @@ def main(argv: list[str] | None = None) -> int:
         from . import recording_plot
 
         return recording_plot.command(args)
+    if args.command == "hil":
+        from . import hil_cli
+
+        return hil_cli.run_command(args)
     if args.command != "simulate":
         from . import board_cli
 

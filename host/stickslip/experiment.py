@@ -17,6 +17,19 @@ TOML (or JSON with the same structure)::
     duty = 0.4                # ... or open-loop duty -1..1 (exactly one of the two)
     force_n = 0.0
 
+HIL scenarios (``stickslip hil``) add ``mode = "hil"`` and a table::
+
+    [hil]
+    model = "ds2"             # rig | ds2 | dsn: the model the board steps
+    step_rate_hz = 1000       # its step rate (2 MHz / rate must be an integer)
+    n_dof = 6                 # dsn only: inertias
+    one_step_checks = 20      # optional: one-step comparisons from the board's state
+
+and then the rig model takes ``duty`` and ``force_n`` (brake normal force)
+per step; the drill strings take ``speed_rpm`` (surface speed) and
+``force_n`` (weight on bit, N). ``rate_hz`` is the telemetry rate (it must
+divide step_rate_hz).
+
 Every error names the field, the value and what is allowed; they are all
 reported at once (:class:`ExperimentError`), before anything runs.
 """
@@ -55,6 +68,19 @@ class Step:
         return f"{drive}, {self.force_n:g} N for {self.duration_s:g} s"
 
 
+HIL_MODELS = ("rig", "ds2", "dsn")
+
+
+@dataclass
+class HilSpec:
+    """The [hil] table: which model the board steps, how fast."""
+
+    model: str
+    step_rate_hz: int
+    n_dof: int = 0
+    one_step_checks: int = 20
+
+
 @dataclass
 class Experiment:
     rate_hz: int
@@ -63,6 +89,7 @@ class Experiment:
     flush_interval_s: float = 0.2
     params: dict[str, float] = field(default_factory=dict)
     source: str = ""
+    hil: HilSpec | None = None
 
     @property
     def duration_s(self) -> float:
@@ -101,7 +128,7 @@ def parse(doc: Any, source: str = "<experiment>") -> Experiment:
     problems: list[str] = []
     if not isinstance(doc, dict):
         raise ExperimentError(source, [f"the document is a {type(doc).__name__}, allowed: a table"])
-    known = {"rate_hz", "mode", "flush_interval_s", "params", "steps"}
+    known = {"rate_hz", "mode", "flush_interval_s", "params", "steps", "hil"}
     for k in doc:
         if k not in known:
             problems.append(f"{k} = {doc[k]!r}: unknown field; allowed: {', '.join(sorted(known))}")
@@ -116,6 +143,8 @@ def parse(doc: Any, source: str = "<experiment>") -> Experiment:
     modes = [n[len("FW_MODE_"):].lower() for n, _ in sorted(P.MODE.items(), key=lambda kv: kv[1])]
     if not isinstance(mode, str) or mode.lower() not in modes:
         problems.append(f"mode = {mode!r}: allowed one of {', '.join(modes)}")
+        mode = "rig"
+    hil = _parse_hil(doc.get("hil"), mode.lower(), rate, problems)
 
     fl = doc.get("flush_interval_s", 0.2)
     if not _num(fl) or not 0.01 <= fl <= 10:
@@ -186,12 +215,63 @@ def parse(doc: Any, source: str = "<experiment>") -> Experiment:
         elif du is not None and (not _num(du) or not -1 <= du <= 1):
             problems.append(f"{where}.duty = {du!r}: allowed a number -1..1")
             bad = True
+        if not bad and hil is not None:
+            need = "duty" if hil.model == "rig" else "speed_rpm"
+            if (du if need == "duty" else sp) is None:
+                what = ("duty (-1..1): the rig model is driven by the motor duty" if need == "duty"
+                        else "speed_rpm: a drill string is driven by its surface speed")
+                problems.append(f"{where}: hil.model = {hil.model!r} needs {what}")
+                bad = True
         if not bad:
             steps.append(Step(float(d), float(f), None if sp is None else float(sp),
                               None if du is None else float(du)))
     if problems:
         raise ExperimentError(source, problems)
-    return Experiment(int(rate), steps, mode.lower(), float(fl), params, source)
+    return Experiment(int(rate), steps, mode.lower(), float(fl), params, source, hil)
+
+
+def _int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _parse_hil(raw: Any, mode: str, rate: Any, problems: list[str]) -> HilSpec | None:
+    if mode != "hil":
+        if raw is not None:
+            problems.append(f"hil = {raw!r}: the [hil] table is only allowed with mode = \"hil\"")
+        return None
+    if not isinstance(raw, dict):
+        problems.append(f"hil = {raw!r}: mode = \"hil\" needs a [hil] table (model, "
+                        "step_rate_hz, n_dof for dsn)")
+        return None
+    n_bad = len(problems)
+    known = {"model", "step_rate_hz", "n_dof", "one_step_checks"}
+    for k in raw:
+        if k not in known:
+            problems.append(f"hil.{k} = {raw[k]!r}: unknown field; allowed: "
+                            f"{', '.join(sorted(known))}")
+    model = raw.get("model")
+    if model not in HIL_MODELS:
+        problems.append(f"hil.model = {model!r}: allowed one of {', '.join(HIL_MODELS)}")
+    sr = raw.get("step_rate_hz")
+    if not _int(sr) or not 50 <= sr <= 4000 or 2_000_000 % sr:
+        problems.append(f"hil.step_rate_hz = {sr!r}: allowed an integer 50..4000 that divides "
+                        "2000000 (the board's 2 MHz step timer)")
+    elif _int(rate) and 1 <= rate <= 1000 and (rate > sr or sr % rate):
+        problems.append(f"rate_hz = {rate!r}: allowed a divisor of hil.step_rate_hz = {sr} "
+                        "(one frame every k steps)")
+    nd = raw.get("n_dof", 0)
+    if model == "dsn":
+        if not _int(nd) or not 2 <= nd <= 64:
+            problems.append(f"hil.n_dof = {nd!r}: allowed an integer 2..64 (the board's largest "
+                            "is in its NACK)")
+    elif "n_dof" in raw:
+        problems.append(f"hil.n_dof = {nd!r}: only for hil.model = \"dsn\"")
+    checks = raw.get("one_step_checks", 20)
+    if not _int(checks) or not 0 <= checks <= 1000:
+        problems.append(f"hil.one_step_checks = {checks!r}: allowed an integer 0..1000")
+    if len(problems) > n_bad:
+        return None
+    return HilSpec(str(model), int(sr), int(nd) if model == "dsn" else 0, int(checks))
 
 
 def load(path: str | Path) -> Experiment:

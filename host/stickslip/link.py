@@ -150,7 +150,7 @@ class Link:
 
     def _dispatch(self, pkt: P.Packet, t: float) -> None:
         st = self.stats
-        if pkt.id == P.lib.FW_MSG_TELEMETRY:
+        if pkt.id in P.TELEMETRY_TYPES:  # rig or HIL telemetry: one seq counter
             st.telemetry += 1
             if self._tele_last_seq is not None:
                 st.telemetry_lost += (pkt.seq - self._tele_last_seq - 1) & 0xFF

@@ -82,7 +82,7 @@ PROTOCOL_VERSION: int = lib.FW_PROTOCOL_VERSION
 MAX_PAYLOAD: int = lib.FW_MAX_PAYLOAD
 MAX_PACKET: int = lib.FW_MAX_PACKET
 MAX_FRAME: int = lib.FW_MAX_FRAME
-BAUD: int = lib.FW_BAUD
+BAUD: int = lib.FW_KBAUD * 1000
 
 CMD_NAME = {v: k for k, v in CMD.items()}
 MSG_NAME = {v: k for k, v in MSG.items()}
@@ -393,7 +393,8 @@ def unpack(ctype: str, data: bytes) -> dict[str, Any]:
         raise FrameError(f"{ctype}: {len(data)} bytes, expected {n}")
     p = ffi.new(f"{ctype} *")
     ffi.memmove(p, data, n)
-    return {name: getattr(p, name) for name in fields(ctype)}
+    return {name: list(getattr(p, name)) if f.type.kind == "array" else getattr(p, name)
+            for name, f in ffi.typeof(ctype).fields}
 
 
 _NP_TYPES = {
@@ -409,7 +410,10 @@ def numpy_dtype(ctype: str) -> np.dtype:
     names, formats, offsets = [], [], []
     for name, f in t.fields:
         names.append(name)
-        formats.append(_NP_TYPES[f.type.cname])
+        if f.type.kind == "array":
+            formats.append((_NP_TYPES[f.type.item.cname], f.type.length))
+        else:
+            formats.append(_NP_TYPES[f.type.cname])
         offsets.append(f.offset)
     return np.dtype({"names": names, "formats": formats, "offsets": offsets,
                      "itemsize": ffi.sizeof(ctype)})
@@ -417,18 +421,24 @@ def numpy_dtype(ctype: str) -> np.dtype:
 
 TELEMETRY_DTYPE = numpy_dtype("fw_telemetry")
 TELEMETRY_SIZE = ffi.sizeof("fw_telemetry")
+HIL_TELEMETRY_DTYPE = numpy_dtype("fw_hil_telemetry")
+
+#: telemetry message id -> its payload struct
+TELEMETRY_TYPES: dict[int, str] = {lib.FW_MSG_TELEMETRY: "fw_telemetry",
+                                   lib.FW_MSG_HIL_TELEMETRY: "fw_hil_telemetry"}
 
 
-def telemetry_array(payloads: Iterable[bytes]) -> np.ndarray:
-    """Structured array (TELEMETRY_DTYPE) of telemetry payloads.
+def telemetry_array(payloads: Iterable[bytes], ctype: str = "fw_telemetry") -> np.ndarray:
+    """Structured array (numpy_dtype(ctype)) of telemetry payloads.
 
-    Every payload must be exactly sizeof(fw_telemetry) bytes (FrameError otherwise).
+    Every payload must be exactly sizeof(ctype) bytes (FrameError otherwise).
     """
     payloads = list(payloads)
+    size = ffi.sizeof(ctype)
     for p in payloads:
-        if len(p) != TELEMETRY_SIZE:
-            raise FrameError(f"telemetry payload of {len(p)} bytes, expected {TELEMETRY_SIZE}")
-    return np.frombuffer(b"".join(payloads), dtype=TELEMETRY_DTYPE).copy()
+        if len(p) != size:
+            raise FrameError(f"{ctype} payload of {len(p)} bytes, expected {size}")
+    return np.frombuffer(b"".join(payloads), dtype=numpy_dtype(ctype)).copy()
 
 
 def nack_fields(payload: bytes) -> dict[str, Any]:

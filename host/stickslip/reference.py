@@ -536,3 +536,56 @@ def simulate(
         "events": events,
         "n_rhs": n_rhs,
     }
+
+
+def simulate_schedule(
+    params: Any,
+    inputs: list[tuple[float, float, float]],
+    t_eval: np.ndarray,
+    settings: SimSettings | None = None,
+    **solver: Any,
+) -> dict[str, Any]:
+    """:func:`simulate` with piecewise-constant inputs, from rest.
+
+    Args:
+        inputs: (t_start, u, normal) in ascending t_start; the first applies from
+            t = 0 (or from its t_start, with zero inputs before it).
+        t_eval: ascending output times, s.
+        solver: method, rtol, atol, max_step as for :func:`simulate`.
+
+    Each segment starts from the exact end state of the one before (stuck
+    inertias exactly at rest), so the stick/slip events stay exact.
+    Returns the dict of :func:`simulate` over all of t_eval (events with
+    absolute times).
+    """
+    ch = chain_from_params(params)
+    n = ch.n
+    t_eval = np.asarray(t_eval, dtype=np.float64)
+    segs = sorted((float(t), float(u), float(nf)) for t, u, nf in inputs)
+    if not segs or segs[0][0] > 0.0:
+        segs.insert(0, (0.0, 0.0, 0.0))
+    t_end = float(t_eval[-1]) if t_eval.size else 0.0
+    parts: list[dict[str, Any]] = []
+    events: list[tuple[float, str]] = []
+    n_rhs = 0
+    y = np.zeros(2 * n + 2)
+    for i, (t0, u, nf) in enumerate(segs):
+        t1 = segs[i + 1][0] if i + 1 < len(segs) else t_end
+        if t1 <= t0 and i + 1 < len(segs):
+            continue
+        sel = (t_eval >= t0) & ((t_eval < t1) if i + 1 < len(segs) else (t_eval <= t1))
+        rel = np.append(t_eval[sel] - t0, max(t1 - t0, 0.0))
+        out = simulate(ch, u, nf, rel, settings, y0=y, **solver)
+        events += [(t0 + te, kind) for te, kind in out["events"]]
+        n_rhs += out["n_rhs"]
+        extra = {"dcmotor": out["current"], "pi": out["pi_int"],
+                 "speed": out["phi"][:, 0] + out["theta_all"][:, 0]}.get(ch.drive, out["z"] * 0.0)
+        y = np.concatenate([out["theta_all"][-1], out["w"][-1], [extra[-1], out["z"][-1]]])
+        parts.append({k: v[:-1] for k, v in out.items() if isinstance(v, np.ndarray)})
+        if t1 >= t_end:
+            break
+    res = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    res["t"] = t_eval[: len(res["t"])].copy()
+    res["events"] = events
+    res["n_rhs"] = n_rhs
+    return res

@@ -39,9 +39,30 @@ TELEMETRY_UNITS: dict[str, str] = {
     "servo_us": "us",
     "flags": "fw_flag bits",
 }
-if list(TELEMETRY_UNITS) != P.fields("fw_telemetry"):  # pragma: no cover - header changed
-    raise ImportError("rig.TELEMETRY_UNITS does not match fw_telemetry in protocol.h: "
-                      f"{P.fields('fw_telemetry')}")
+#: Units of the fw_hil_telemetry fields (HIL image).
+HIL_TELEMETRY_UNITS: dict[str, str] = {
+    "step": "model steps",
+    "t_us": "us",
+    "count_top": "encoder counts (x4, CPR_MOTOR)",
+    "count_bit": "encoder counts (x4, CPR_ROTOR)",
+    "force": "N",
+    "u": "duty -1..1 (rig) or rad/s (strings)",
+    "normal": "N",
+    "input_step": "model steps",
+    "step_cycles": "CPU cycles",
+    "flags": "fw_flag bits",
+    "slip_dir": "-1, 0, +1",
+    "stuck": "0/1",
+    "x_off": "index into x",
+    "x_count": "values",
+    "x": "ss_model.h state units",
+}
+UNITS_OF: dict[str, dict[str, str]] = {"fw_telemetry": TELEMETRY_UNITS,
+                                       "fw_hil_telemetry": HIL_TELEMETRY_UNITS}
+for _ctype, _units in UNITS_OF.items():
+    if list(_units) != P.fields(_ctype):  # pragma: no cover - header changed
+        raise ImportError(f"rig units table does not match {_ctype} in protocol.h: "
+                          f"{P.fields(_ctype)}")
 
 Q15 = 32767
 
@@ -340,13 +361,22 @@ class Rig:
         self.command(L.FW_CMD_STREAM, P.pack("fw_stream", on=0, rate_hz=0))
         self._stream_rate = 0
 
+    @property
+    def telemetry_type(self) -> str:
+        """Payload struct of this board's telemetry: fw_hil_telemetry from an HIL image."""
+        return "fw_hil_telemetry" if self.info.get("image") == L.FW_IMAGE_HIL else "fw_telemetry"
+
     def read_stream(self) -> np.ndarray:
-        """Telemetry frames received since the last call (structured array)."""
+        """Telemetry frames received since the last call (structured array of
+        :attr:`telemetry_type`); frames of another type or size count as bad replies."""
+        ctype = self.telemetry_type
+        size = P.sizeof(ctype)
         pk = self.link.take_telemetry()
-        good = [p.payload for _, p in pk if len(p.payload) == P.TELEMETRY_SIZE]
+        good = [p.payload for _, p in pk
+                if P.TELEMETRY_TYPES[p.id] == ctype and len(p.payload) == size]
         if len(good) != len(pk):
             self.link.stats.bad_replies += len(pk) - len(good)
-        return P.telemetry_array(good)
+        return P.telemetry_array(good, ctype)
 
     def stream_losses(self, data: np.ndarray | dict[str, np.ndarray]) -> dict[str, int]:
         """Lost frames of the current/last stream: seq gaps counted by the link,
@@ -400,7 +430,9 @@ class Rig:
             if self.link.alive:
                 self.stop_stream()
         take()
-        data = np.concatenate(chunks) if chunks else np.zeros(0, P.TELEMETRY_DTYPE)
+        data = (np.concatenate(chunks) if chunks
+                else np.zeros(0, P.numpy_dtype(self.telemetry_type)))
         if n_frames is not None and duration_s is None and len(data) < n_frames:
             raise LinkTimeout(f"{len(data)} of {n_frames} telemetry frames within {timeout_s:g} s")
-        return Telemetry(data, int(applied["rate_hz"]), self.stream_losses(data))
+        return Telemetry(data, int(applied["rate_hz"]), self.stream_losses(data),
+                         dict(UNITS_OF[self.telemetry_type]))

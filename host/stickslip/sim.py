@@ -279,6 +279,24 @@ class Model:
         for i, v in enumerate(arr):
             self._m.x[i] = float(v)
 
+    def load_state(self, x: np.ndarray, *, stuck: bool, slip_dir: int, turns: int,
+                   steps: int | None = None) -> None:
+        """Put the model exactly where another instance was (e.g. the board in HIL
+        mode): state x, stick flags, turn count and, if given, the step counter."""
+        self.state = x
+        self._m.stuck = int(bool(stuck))
+        self._m.slip_dir = int(slip_dir)
+        self._m.turns = int(turns)
+        if steps is not None:
+            self._m.steps = int(steps)
+
+    def encoder_count(self, j: int, cpr: int) -> int:
+        """What an ideal x4 encoder with cpr counts/rev on inertia j reads
+        (ss_model_encoder_count: the board's synthesized encoder in HIL mode)."""
+        if not 0 <= j < self.n:
+            raise IndexError(j)
+        return int(self._b.lib.ss_model_encoder_count(self._m, j, int(cpr)))
+
     # ---- operations ---------------------------------------------------------
 
     def reset(self) -> None:

@@ -191,24 +191,47 @@ def test_bad_frames_are_answered_untrusted_and_counted(board: Board) -> None:
     assert board.nack(L.FW_CMD_PING, b"x")["error"] == L.FW_E_BAD_LENGTH
 
 
-def test_speed_loop_and_force_loop_reach_their_set_points(board: Board) -> None:
+# Steady-state tolerances the README states (ideal virtual rig, 55 RPM, 5 N on the brake):
+SPEED_MEAN_TOL_RPM = 0.1    # |mean error| over the last 2 s
+SPEED_PEAK_TOL_RPM = 1.0    # largest deviation over the last 2 s (encoder speed estimate)
+SPEED_SETTLE_S = 3.5        # within 2 % from here on (ramp limit 200 RPM/s, brake engaging)
+FORCE_MEAN_TOL_N = 0.05
+FORCE_SETTLE_S = 1.0        # within 5 % from here on, through the servo's travel to contact
+
+
+def _settled_after(t: list[float], y: list[float], sp: float, band: float) -> float:
+    """Time after which y stays within sp +- band * sp."""
+    out = [ti for ti, yi in zip(t, y) if abs(yi - sp) > band * sp]
+    return out[-1] if out else 0.0
+
+
+def test_speed_loop_and_force_loop_reach_and_hold_their_set_points(board: Board) -> None:
     board.ok(L.FW_CMD_SET_MODE, b"\x01")
+    board.ok(L.FW_CMD_STREAM, P.pack("fw_stream", on=1, rate_hz=1000))
     assert board.f32(L.FW_CMD_SET_SPEED, 55.0) == 55.0
     assert board.f32(L.FW_CMD_SET_FORCE, 5.0) == 5.0
-    board.ok(L.FW_CMD_STREAM, P.pack("fw_stream", on=1, rate_hz=1000))
-    board.wait_sim(4000)
-    board.telemetry.clear()
-    board.wait_sim(1000)
+    board.wait_sim(6000)
     board.ok(L.FW_CMD_STREAM, P.pack("fw_stream", on=0, rate_hz=0))
     tl = board.telemetry
-    assert len(tl) > 500
-    rpm = sum(t["w_motor"] for t in tl) / len(tl) * 60 / (2 * 3.141592653589793)
-    force = sum(t["force"] for t in tl) / len(tl)
-    assert abs(rpm - 55.0) < 1.0, rpm
-    assert abs(force - 5.0) < 0.3, force
-    assert all(t["flags"] & L.FW_F_SPEED_LOOP and t["flags"] & L.FW_F_FORCE_LOOP for t in tl)
     steps = [t["step"] for t in tl]
-    assert steps == list(range(steps[0], steps[0] + len(steps)))
+    assert steps == list(range(steps[0], steps[0] + len(steps)))     # every frame kept
+    t = [(x["t_us"] - tl[0]["t_us"]) * 1e-6 for x in tl]
+    rpm = [x["w_motor"] * 60 / (2 * 3.141592653589793) for x in tl]
+    force = [x["force"] for x in tl]
+    tail = [i for i, ti in enumerate(t) if ti > t[-1] - 2.0]
+    assert len(tail) > 1900
+    e_rpm = [rpm[i] - 55.0 for i in tail]
+    e_f = [force[i] - 5.0 for i in tail]
+    print(f"speed: settled (2 %) after {_settled_after(t, rpm, 55.0, 0.02):.3f} s, mean error "
+          f"{sum(e_rpm) / len(e_rpm):+.4f} RPM, peak {max(map(abs, e_rpm)):.3f} RPM; force: "
+          f"settled (5 %) after {_settled_after(t, force, 5.0, 0.05):.3f} s, mean error "
+          f"{sum(e_f) / len(e_f):+.4f} N")
+    assert abs(sum(e_rpm) / len(e_rpm)) < SPEED_MEAN_TOL_RPM
+    assert max(map(abs, e_rpm)) < SPEED_PEAK_TOL_RPM
+    assert _settled_after(t, rpm, 55.0, 0.02) < SPEED_SETTLE_S
+    assert abs(sum(e_f) / len(e_f)) < FORCE_MEAN_TOL_N
+    assert _settled_after(t, force, 5.0, 0.05) < FORCE_SETTLE_S
+    assert all(tl[i]["flags"] & L.FW_F_SPEED_LOOP and tl[i]["flags"] & L.FW_F_FORCE_LOOP for i in tail)
 
 
 def test_calibration_against_the_virtual_load_cell(board: Board) -> None:

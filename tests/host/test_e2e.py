@@ -23,7 +23,7 @@ import pytest
 
 from stickslip import protocol as P
 from stickslip import simboard
-from stickslip.rig import FirmwareError, Rig
+from stickslip.rig import FirmwareError, ProtocolVersionError, Rig
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -55,6 +55,20 @@ def test_ping_and_version(rig: Rig) -> None:
     s = rig.status()
     assert s["steps"] > 0 and s["rx_errors"] == 0
     assert rig.params() == {p.name: p.default for p in P.PARAMS}
+
+
+def test_a_board_with_another_protocol_version_is_refused() -> None:
+    elf = simboard.REPO / "out" / "firmware" / "rig_proto_test.elf"   # reports version 99
+    assert elf.exists(), "make pytest-host builds the protocol-test ELF"
+    with simboard.SimBoard(elf, options=["--quiet"]) as sb:
+        r = Rig(sb.port, timeout=2.0, connect=False)
+        try:
+            with pytest.raises(ProtocolVersionError, match=f"version 99.*speaks version "
+                                                           f"{P.PROTOCOL_VERSION}"):
+                r.connect()
+            assert r.info == {}
+        finally:
+            r.close()
 
 
 def test_stream_1khz_without_loss(rig: Rig) -> None:

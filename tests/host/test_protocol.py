@@ -29,7 +29,7 @@ def test_build_is_current() -> None:
 
 def test_packed_layout_matches_the_c_compiler() -> None:
     for t in ("fw_version", "fw_stream", "fw_param_value", "fw_nack", "fw_status",
-              "fw_telemetry"):
+              "fw_telemetry", "fw_hil_config", "fw_hil_run", "fw_hil_state", "fw_hil_telemetry"):
         assert P.sizeof(t) == P.lib.fw_host_sizeof_packed(t.encode()), t
     assert P.TELEMETRY_DTYPE.itemsize == P.TELEMETRY_SIZE
     assert list(P.TELEMETRY_DTYPE.names) == P.fields("fw_telemetry")
