@@ -6,7 +6,7 @@
 #   make ctest-native  C tests on the host only (native, native_double)
 #   make ctest-avr     C tests on the simulated ATmega328P only (uno_sim)
 #   make simavr-run    build out/bin/simavr_run (the simavr runner)
-#   make bench         benchmarks: table on stdout, out/bench.json
+#   make bench         benchmarks (sim_c, HIL): tables on stdout, out/bench.json
 #   make demo          simulate the rig and the 2-DOF drill string, then run
 #                      experiments/stickslip_55rpm.toml on the simulated board (firmware +
 #                      virtual rig, real time, ~20 s), record and plot it; then a HIL run of
@@ -71,6 +71,7 @@ pytest-host: setup
 # ---- benchmarks and demo -----------------------------------------------------
 bench: setup $(OUT)/bin/simavr_run
 	$(VENV)/bin/python tools/bench/run_bench.py
+	$(VENV)/bin/python tools/bench/hil_bench.py
 
 DEMO_EXP := experiments/stickslip_55rpm.toml
 DEMO_RUN := $(OUT)/demo/stickslip_55rpm

@@ -49,6 +49,7 @@ endif
 test: board-test
 pytest-host: $(FW_HEX) $(FW_OUT)/rig_proto_test.elf $(HIL_HEX) $(FW_OUT)/hil_perturbed.elf $(OUT)/bin/simboard
 demo: $(FW_HEX) $(HIL_HEX) $(OUT)/bin/simboard
+bench: $(HIL_HEX) $(OUT)/bin/simboard
 
 board-test: setup $(FW_HEX) $(FW_OUT)/rig_wdt_test.elf $(HIL_HEX) $(FW_OUT)/hil_perturbed.elf $(OUT)/bin/simboard
 	$(VENV)/bin/pytest -q tests/board
