@@ -9,5 +9,6 @@
 #include "ss_model.h"
 #include "ss_params.h"
 #include "ss_metrics.h"
+#include "ss_speed_pi.h"
 
 #endif
