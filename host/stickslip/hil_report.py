@@ -24,8 +24,12 @@ from .hil import Comparison, HilRun, verdict_rows  # noqa: E402
 def _overlay(run: HilRun, c: Comparison, path: Path) -> None:
     fig, axes = plt.subplots(2, 1, figsize=(10, 7), constrained_layout=True)
     t = c.t
-    tail = t >= max(t[0], t[-1] - min(3.0, 0.3 * (t[-1] - t[0])))
-    for ax, sel, title in ((axes[0], slice(None), "whole run"), (axes[1], tail, "last seconds")):
+    # the last two limit cycles when there is one, else the last 3 s
+    lc = c.summary.get("board")
+    period = getattr(lc, "period", float("nan"))
+    span = 2.0 * period if np.isfinite(period) and period > 0 else 3.0
+    tail = t >= max(t[0], t[-1] - min(span, 0.5 * (t[-1] - t[0])))
+    for ax, sel, title in ((axes[0], slice(None), "whole run"), (axes[1], tail, "last cycles")):
         ax.plot(t[sel], c.board["w_bit"][sel], lw=2.2, color="tab:blue", label="board (HIL)")
         ax.plot(t[sel], c.host["w_bit"][sel], lw=1.0, ls="--", color="tab:orange",
                 label="host sim_c float (same inputs)")
@@ -124,7 +128,11 @@ def write(run: HilRun, c: Comparison, out: Path) -> Path:
         "| verdict | comparison | measured | tolerance |",
         "|---|---|---|---|",
     ]
-    lines += [f"| {r['mark']} | {r['name']} | {r['value']} | {r['tolerance']} |" for r in rows]
+    def cell(v: Any) -> str:
+        return str(v).replace("|", "\\|")   # |x| inside a Markdown table cell
+
+    lines += [f"| {r['mark']} | {cell(r['name'])} | {cell(r['value'])} | {cell(r['tolerance'])} |"
+              for r in rows]
     lines += [
         "",
         "The host replays the inputs the board reports in its telemetry (each frame carries the",
