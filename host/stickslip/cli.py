@@ -59,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
     from . import hil_cli
 
     hil_cli.add_parser(sub)
+    from . import analysis_cli
+
+    analysis_cli.add_parser(sub)
     return ap
 
 
@@ -143,6 +146,10 @@ def main(argv: list[str] | None = None) -> int:
         from . import hil_cli
 
         return hil_cli.run_command(args)
+    if args.command in ("analyze", "convergence"):
+        from . import analysis_cli
+
+        return analysis_cli.command(args)
     if args.command != "simulate":
         from . import board_cli
 
