@@ -59,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
     from . import hil_cli
 
     hil_cli.add_parser(sub)
+    from . import sweep_cli
+
+    sweep_cli.add_parser(sub)
     from . import analysis_cli
 
     analysis_cli.add_parser(sub)
@@ -146,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
         from . import hil_cli
 
         return hil_cli.run_command(args)
+    if args.command == "sweep":
+        from . import sweep_cli
+
+        return sweep_cli.run_command(args)
     if args.command in ("analyze", "convergence"):
         from . import analysis_cli
 
