@@ -321,7 +321,8 @@ def bifurcation_points(
     span = float(np.ptp(ww)) if ww.size else 0.0
     if ww.size < 3 or span <= 1e-9 * max(abs(float(ww.mean())), 1.0):
         one = np.array([float(ww.mean())]) if ww.size else np.empty(0)
-        return BifurcationPoints(one, one.copy(), one.copy() if section is not None else np.empty(0))
+        poincare = one.copy() if section is not None else np.empty(0)
+        return BifurcationPoints(one, one.copy(), poincare)
     hi, _ = find_peaks(ww, prominence=prominence * span)
     lo, _ = find_peaks(-ww, prominence=prominence * span)
     poincare = np.empty(0)
@@ -341,8 +342,9 @@ class PoincareSection:
         points: (k, m) the m states at those times (linear interpolation).
         spread: (m,) standard deviation of each state over the points.
         relative_spread: max over states of spread / (max - min of that state
-            over the window), -: ~0 for a period-1 orbit, O(0.1..1) for a
-            period-k, quasi-periodic or chaotic one.
+            over the window), -: ~0 for a period-1 orbit; for a period-k,
+            quasi-periodic or chaotic one, how far apart its crossings lie
+            relative to the size of the whole orbit.
     """
 
     t_s: np.ndarray

@@ -151,8 +151,10 @@ def test_psd_peak_is_the_stick_slip_frequency(stick_slip: dict[str, np.ndarray])
     print(f"\nPSD peaks {np.round(sp.peaks_hz, 4)} Hz, 1/period {f_cycle:.4f} Hz, "
           f"resolution {sp.resolution_hz:.3f} Hz")
     assert abs(sp.peaks_hz[0] - f_cycle) <= sp.resolution_hz
-    # the harmonics of a non-sinusoidal cycle, at integer multiples
-    np.testing.assert_allclose(sp.peaks_hz[:3] / f_cycle, [1, 2, 3], atol=sp.resolution_hz)
+    # the parabolic refinement does better than a bin; and the harmonics of the
+    # non-sinusoidal cycle sit at integer multiples
+    np.testing.assert_allclose(sp.peaks_hz[:3], f_cycle * np.arange(1, 4),
+                               atol=0.25 * sp.resolution_hz)
 
 
 def test_frf_of_a_noise_driven_linear_chain_peaks_at_its_natural_frequencies() -> None:
@@ -189,7 +191,7 @@ def test_period_one_orbit_collapses_on_the_poincare_section(
     bp = analysis.bifurcation_points(t, w, t_start=3.0)
     print(f"\nrig limit cycle: {ps.points.shape[0]} Poincare points, relative spread "
           f"{ps.relative_spread:.2e}; maxima spread {np.ptp(bp.maxima_rad_s):.3g} rad/s")
-    assert ps.points.shape[0] >= 60 and ps.relative_spread < 0.01
+    assert ps.points.shape[0] >= 60 and ps.relative_spread < 0.005
     assert np.ptp(bp.maxima_rad_s) < 0.01 * bp.maxima_rad_s.mean()
     np.testing.assert_array_equal(bp.minima_rad_s, 0.0)  # one stick phase per cycle
     orbit = analysis.limit_cycle_orbit(t, pair[:, 0], w, n_cycles=3, t_start=3.0)
@@ -202,16 +204,23 @@ def test_period_two_and_quasi_periodic_orbits_do_not_collapse() -> None:
     om = 2 * np.pi / 0.5
     sub = np.sin(om * t / 2 + 0.7)  # period doubling: a subharmonic component
     x2 = 3 + np.sin(om * t) + 0.4 * sub
-    ps2 = analysis.poincare_section(t, x2, np.column_stack([np.gradient(x2, t), sub]))
+    # states from the signal alone (slope and a quarter-period delay, a delay
+    # embedding), so that only the signal's own period decides the section
+    lag = int(round(0.125 / 1e-3))
+    ps2 = analysis.poincare_section(t[lag:], x2[lag:],
+                                    np.column_stack([np.gradient(x2, t), x2])[:-lag])
     pts = np.sort(ps2.points[:, 1])
     gaps = np.diff(pts)
-    assert ps2.relative_spread > 0.1
+    print(f"\nperiod 2: relative spread {ps2.relative_spread:.3g}", end="")
+    assert ps2.relative_spread > 0.02  # vs < 0.005 for the rig's period-1 cycle
     assert gaps.max() > 10 * np.median(gaps)  # two clusters, not a smear
     maxima = analysis.bifurcation_points(t, x2).maxima_rad_s
     assert np.ptp(maxima) > 0.3 and np.unique(np.round(maxima, 2)).size == 2
     xq = 3 + np.sin(om * t) + 0.4 * np.sin(om * math.sqrt(2) * t)  # incommensurate
-    psq = analysis.poincare_section(t, xq, np.column_stack([np.gradient(xq, t), xq]))
-    assert psq.relative_spread > 0.1
+    psq = analysis.poincare_section(t[lag:], xq[lag:],
+                                    np.column_stack([np.gradient(xq, t), xq])[:-lag])
+    print(f"; quasi-periodic: {psq.relative_spread:.3g}")
+    assert psq.relative_spread > 0.02
 
 
 # ---- convergence of the N-DOF string -------------------------------------------------
