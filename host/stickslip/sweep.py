@@ -785,6 +785,10 @@ def run_host(sw: Sweep, out: str | Path, *, jobs: int | None = None, resume: boo
     except MaxPointsReached:
         pass
     finally:
+        # the workers are gone: a file one of them was writing when it was stopped
+        # is incomplete (its set-point is not done)
+        for tmp in (out / POINTS_DIR).glob("*.tmp"):
+            tmp.unlink()
         write_index(out, sw, done)
     return HostRun(planned, skipped, computed, len(done) == planned, time.monotonic() - t0)
 
