@@ -28,7 +28,7 @@ C_ENVS     := -e native -e native_double -e uno_sim
 SETUP_INPUTS := tools/setup.sh tools/requirements.txt \
                 $(wildcard host/pyproject.toml host/setup.py host/setup.cfg \
                            host/*/_build*.py sim_c/*.c sim_c/*.h \
-                           firmware/protocol.h)
+                           firmware/protocol.h hil/plant/*.c hil/plant/*.h)
 ifeq ($(wildcard $(PIO_CORE_DIR)/packages/tool-scons/.piopm),)
 SETUP_FORCE := FORCE
 endif

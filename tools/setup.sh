@@ -124,12 +124,13 @@ log "pio core: $CORE (tool-scons $SCONS_VERSION local)"
 # ----------------------------------------------- 4. host package (hook) ----
 # >>> HOOK: host Python package. Editable install of host/ into the venv.
 # Python sources are live (editable); re-run only when the packaging files or
-# the C sources its cffi extensions are built from (sim_c/, firmware/protocol.h,
+# the C sources its cffi extensions are built from (sim_c/, firmware/protocol.h, hil/plant/,
 # host build scripts) change.
 if [ -f host/pyproject.toml ] || [ -f host/setup.py ]; then
     shopt -s nullglob
     host_hash="$(hash_files host/pyproject.toml host/setup.py host/setup.cfg \
-                 host/*/_build*.py sim_c/*.c sim_c/*.h firmware/protocol.h)"
+                 host/*/_build*.py sim_c/*.c sim_c/*.h firmware/protocol.h \
+                 hil/plant/*.c hil/plant/*.h)"
     shopt -u nullglob
     if [ "$(cat "$VENV/.host.sha256" 2>/dev/null || true)" != "$host_hash" ]; then
         log "pip install --no-build-isolation -e host"

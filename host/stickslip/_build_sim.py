@@ -38,13 +38,16 @@ else:  # run by path (cffi_modules, or as a script): no package; take it from ne
 HERE = os.path.dirname(os.path.abspath(__file__))
 SIM_C = os.path.normpath(os.path.join(HERE, "..", "..", "sim_c"))
 
-# Host-side helper compiled into the extension only (sim_c is not changed): run
+# Host-side helpers compiled into the extension only (sim_c is not changed): run
 # the model in chunks of `every` steps and copy the state after each chunk, so
-# that Model.run() records without a Python call per step.
+# that Model.run() records without a Python call per step; the same with inputs
+# that change every chunk (Model.run_inputs, for fitting recordings).
 HOST_HELPER_CDEF = """
 const char *ss_host_source_hash(void);
 void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
                     uint8_t *stuck, ss_real *t_fric, int32_t *turns, uint32_t *steps);
+int32_t ss_host_run_inputs(ss_model *m, uint32_t n, uint32_t every, const double *u,
+                           const double *normal, double *w, uint8_t *stuck);
 """
 
 HOST_HELPER_SRC = """
@@ -63,6 +66,24 @@ void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
         turns[r] = m->turns;
         steps[r] = m->steps;
     }
+}
+
+/* Inputs held per sample (u[k], normal[k]) for `every` steps each; the speeds
+ * of all n inertias (w: n x m->n) and the stick flag after each sample.
+ * Returns -1, or the sample whose inputs the model refused (it stops there). */
+int32_t ss_host_run_inputs(ss_model *m, uint32_t n, uint32_t every, const double *u,
+                           const double *normal, double *w, uint8_t *stuck)
+{
+    uint32_t k, j;
+    for (k = 0; k < n; k++) {
+        if (ss_model_set_input(m, (ss_real)u[k], (ss_real)normal[k], 0) != 0)
+            return (int32_t)k;
+        ss_model_run(m, every);
+        for (j = 0; j < m->n; j++)
+            w[(size_t)k * m->n + j] = (double)m->x[m->n + j];
+        stuck[k] = m->stuck;
+    }
+    return -1;
 }
 """
 

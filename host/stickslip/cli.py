@@ -4,7 +4,11 @@
 * ``stickslip flash``     writes a firmware hex file to an Uno with avrdude;
 * ``stickslip status``    version, status and parameters of a board (``--port`` or ``--sim``);
 * ``stickslip run``       runs an experiment file (set-point schedule) and records it;
-* ``stickslip plot``      plots a recording (speeds, last cycles, rotor-1 phase plane).
+* ``stickslip plot``      plots a recording (speeds, last cycles, rotor-1 phase plane);
+* ``stickslip hil``       runs a HIL scenario on an HIL-image board and checks it;
+* ``stickslip sweep``     runs a set-point sweep on a board or on the host;
+* ``stickslip analyze``   analyses one run; ``convergence`` the N-DOF string's frequencies;
+* ``stickslip estimate``  fits rig-model parameters to recordings.
 
 Exit codes: 0 done, 1 the board, the link or a tool failed, 2 bad arguments,
 parameters or experiment file (nothing was run), 130 interrupted (Ctrl-C).
@@ -65,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     from . import analysis_cli
 
     analysis_cli.add_parser(sub)
+    from . import estimate_cli
+
+    estimate_cli.add_parser(sub)
     return ap
 
 
@@ -153,6 +160,10 @@ def main(argv: list[str] | None = None) -> int:
         from . import sweep_cli
 
         return sweep_cli.run_command(args)
+    if args.command == "estimate":
+        from . import estimate_cli
+
+        return estimate_cli.command(args)
     if args.command in ("analyze", "convergence"):
         from . import analysis_cli
 

@@ -320,6 +320,32 @@ class Model:
         """Advance n_steps without recording."""
         self._b.lib.ss_model_run(self._m, int(n_steps))
 
+    def run_inputs(self, u: np.ndarray, normal: np.ndarray, every: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Hold inputs (u[k], normal[k]) for ``every`` steps each, in C; return the
+        speeds of all inertias after each sample ((K, n), rad/s) and the stick
+        flag ((K,), bool). A refused input raises ParameterError naming the
+        sample; the samples before it have run."""
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        normal = np.ascontiguousarray(np.broadcast_to(normal, u.shape), dtype=np.float64)
+        if every < 1:
+            raise ValueError("every must be >= 1")
+        ffi, lib = self._b.ffi, self._b.lib
+        w = np.zeros((u.size, self.n), dtype=np.float64)
+        stuck = np.zeros(u.size, dtype=np.uint8)
+        bad = lib.ss_host_run_inputs(self._m, u.size, int(every),
+                                     ffi.cast("double *", u.ctypes.data),
+                                     ffi.cast("double *", normal.ctypes.data),
+                                     ffi.cast("double *", w.ctypes.data),
+                                     ffi.cast("uint8_t *", stuck.ctypes.data))
+        if bad >= 0:
+            try:
+                self.set_input(float(u[bad]), float(normal[bad]))
+            except ParameterError as e:
+                e.add_note(f"at sample {bad} of run_inputs")
+                raise
+        return w, stuck.astype(bool)
+
     def run(self, n_steps: int, record_every: int = 1) -> dict[str, np.ndarray]:
         """Advance n_steps, recording after every ``record_every``-th step.
 
