@@ -166,6 +166,7 @@ class HilRun:
     status_after: dict[str, Any]
     input_commands: int                  # input changes the board acknowledged
     link_stats: dict[str, Any] = field(default_factory=dict)
+    one_step_retaken: int = 0            # samples whose inputs changed under them
 
 
 def check_scenario(exp: X.Experiment) -> None:
@@ -254,16 +255,24 @@ def run_scenario(rig: Rig, exp: X.Experiment, *, n_pings: int = 50,
 
     one: list[tuple[HilState, HilState]] = []
     gaps = np.random.default_rng(1).integers(1, max(2, spec.step_rate_hz // 20), spec.one_step_checks)
+    retaken = 0
     for g in gaps:
-        hb.run(int(g))
-        s0 = hb.wait_paused()
-        hb.run(1)
-        s1 = hb.wait_paused()
-        one.append((s0, s1))
+        for _ in range(3):
+            hb.run(int(g))
+            s0 = hb.wait_paused()
+            hb.run(1)
+            s1 = hb.wait_paused()
+            # a sample whose inputs changed under it (the host-silence timeout
+            # zeroes them when the host stalls) says nothing about the step
+            if s1.step == s0.step + 1 and (s1.u, s1.normal) == (s0.u, s0.normal):
+                one.append((s0, s1))
+                break
+            retaken += 1
+            hb.set_inputs(spec.model, exp.steps[-1])
     status_after = rig.status()
     return HilRun(spec, exp.as_dict(), cfg, dict(rig.info), data, rx_time, losses, one,
                   np.asarray(pings), status_before, status_after, n_inputs,
-                  rig.link.stats.as_dict())
+                  rig.link.stats.as_dict(), retaken)
 
 
 # ---- the host side ---------------------------------------------------------------------
@@ -443,7 +452,10 @@ def compare(run: HilRun, *, with_reference: bool = True) -> Comparison:
     if len(e1):
         V.append(Verdict("one step from the board's state (host sim_c float)",
                          f"max rel. error {e1.max():.2e}; {exact}/{len(e1)} bit-identical; "
-                         f"{modes} stick-mode mismatches", f"<= {ONE_STEP_REL_TOL:g}, modes equal",
+                         f"{modes} stick-mode mismatches"
+                         + (f"; {run.one_step_retaken} retaken (inputs changed under them)"
+                            if run.one_step_retaken else ""),
+                         f"<= {ONE_STEP_REL_TOL:g}, modes equal",
                          bool(e1.max() <= ONE_STEP_REL_TOL and modes == 0)))
 
     # trajectory over a short horizon: board vs host float replay
