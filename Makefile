@@ -77,6 +77,8 @@ bench: setup $(OUT)/bin/simavr_run
 DEMO_EXP := experiments/stickslip_55rpm.toml
 DEMO_RUN := $(OUT)/demo/stickslip_55rpm
 DEMO_HIL := $(OUT)/demo/hil_ds2
+DEMO_SWEEP := $(OUT)/demo/sweep_rig_rpm_7p5N
+DEMO_BOARD_SWEEP := $(OUT)/demo/sweep_rig_force_board
 
 # demo also needs $(FW_HEX), out/firmware/hil.elf and $(OUT)/bin/simboard: added in
 # hil/board/board.mk (included below, so its variables are not yet defined here)
@@ -88,8 +90,14 @@ demo: setup
 	$(VENV)/bin/stickslip plot $(DEMO_RUN) --out $(DEMO_RUN).png
 	rm -rf $(DEMO_HIL)
 	$(VENV)/bin/stickslip hil experiments/hil_ds2_stickslip.toml --sim --out $(DEMO_HIL)
+	rm -rf $(DEMO_SWEEP) $(DEMO_BOARD_SWEEP)
+	$(VENV)/bin/stickslip sweep experiments/sweep_rig_rpm_7p5N.toml --host --out $(DEMO_SWEEP)
+	$(VENV)/bin/stickslip sweep-plot $(DEMO_SWEEP)
+	$(VENV)/bin/stickslip sweep experiments/sweep_rig_force_board.toml --sim --out $(DEMO_BOARD_SWEEP)
+	$(VENV)/bin/stickslip sweep-plot $(DEMO_BOARD_SWEEP)
 	@echo "demo figures: $(OUT)/demo/rig.png $(OUT)/demo/ds2.png $(DEMO_RUN).png (recording $(DEMO_RUN)/)"
 	@echo "HIL report: $(DEMO_HIL)/report.md"
+	@echo "sweeps (bifurcation diagram, severity curve): $(DEMO_SWEEP)/figures/ (host model), $(DEMO_BOARD_SWEEP)/figures/ (simulated board)"
 
 # ---- cleaning -------------------------------------------------------------------
 clean:

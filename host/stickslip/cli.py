@@ -6,7 +6,8 @@
 * ``stickslip run``       runs an experiment file (set-point schedule) and records it;
 * ``stickslip plot``      plots a recording (speeds, last cycles, rotor-1 phase plane);
 * ``stickslip hil``       runs a HIL scenario on an HIL-image board and checks it;
-* ``stickslip sweep``     runs a set-point sweep on a board or on the host;
+* ``stickslip sweep``     runs a set-point sweep on a board or on the host; ``sweep-plot``
+  draws its bifurcation diagrams, severity curves and maps;
 * ``stickslip analyze``   analyses one run; ``convergence`` the N-DOF string's frequencies;
 * ``stickslip estimate``  fits rig-model parameters to recordings.
 
@@ -72,6 +73,9 @@ def _parser() -> argparse.ArgumentParser:
     from . import estimate_cli
 
     estimate_cli.add_parser(sub)
+    from . import sweep_plot
+
+    sweep_plot.add_parser(sub)
     return ap
 
 
@@ -160,6 +164,10 @@ def main(argv: list[str] | None = None) -> int:
         from . import sweep_cli
 
         return sweep_cli.run_command(args)
+    if args.command == "sweep-plot":
+        from . import sweep_plot
+
+        return sweep_plot.command(args)
     if args.command == "estimate":
         from . import estimate_cli
 
