@@ -1,0 +1,114 @@
+"""The gap map: one figure of a :class:`stickslip.gap_where.WhereReport` (PNG,
+matplotlib Agg, the style of :mod:`stickslip.analysis_plots`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .analysis_plots import _plt, _save
+from .gap_where import WhereReport
+
+__all__ = ["gap_map"]
+
+
+def gap_map(report: WhereReport, path: Path, *, title: str = "sim-to-real gap map") -> Path:
+    """Six panels: residual share by signal x regime (numbers in the cells),
+    band energy per signal, window RMS over time per run of the main signal,
+    residual autocorrelation with its 95 % band, and the main signal's
+    cross-correlation and coherence with each input with their bands."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 3, figsize=(16, 9))
+    rg, bg = report.regimes, report.bands
+    sig = list(report.signals)
+    top = int(np.argmax([g.energy_share for g in report.gaps]))
+    n_in = len(report.inputs)
+
+    ax = axes[0, 0]
+    im = ax.imshow(100 * rg.cell_share, cmap="Reds", vmin=0, aspect="auto")
+    for (i, k), v in np.ndenumerate(100 * rg.cell_share):
+        ax.text(k, i, f"{v:.0f} %", ha="center", va="center", fontsize=9,
+                color="white" if v > 0.6 * max(100 * rg.cell_share.max(), 1e-9) else "black")
+    ax.set_xticks(range(len(rg.regimes)),
+                  [f"{g}\n{100 * ts:.0f} % of time" for g, ts in zip(rg.regimes, rg.time_share)],
+                  fontsize=8)
+    ax.set_yticks(range(len(sig)),
+                  [f"{g.signal}\nfit {g.fit_percent:.0f} %" for g in report.gaps], fontsize=8)
+    fig.colorbar(im, ax=ax, label="share of the normalized residual energy [%]")
+    ax.set_title("residual by signal x regime (measured regimes)", fontsize=10)
+
+    ax = axes[0, 1]
+    labels = [f"{lo:g}-{hi:g}" for lo, hi in bg.bands_hz] + ["rest"]
+    x = np.arange(len(labels))
+    width = 0.8 / max(len(sig), 1)
+    for s, name in enumerate(sig):
+        ax.bar(x + (s - (len(sig) - 1) / 2) * width, 100 * np.append(bg.share[s], bg.rest_share[s]),
+               width, label=name)
+    ax.set_xticks(x, labels)
+    ax.set_xlabel("band [Hz]")
+    ax.set_ylabel("share of the residual mean square [%]")
+    ax.set_title("residual energy by frequency band", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+
+    ax = axes[0, 2]
+    for r in report.runs:
+        sp = ", ".join(f"{k} {v:g}" for k, v in r.setpoint.items())
+        ax.plot(r.window_t_s, r.window_rms[top], ".-", ms=3, lw=1,
+                label=r.name + (f" ({sp})" if sp else ""))
+    tr = report.trends[top]
+    ax.set_xlabel("time in run [s]")
+    ax.set_ylabel(f"residual RMS of {sig[top]}")
+    ax.set_title(f"{sig[top]}: residual RMS per window, per run\nwithin-run trend: Spearman "
+                 f"rho {tr.rho:.2f}, p {tr.p_value:.2g}", fontsize=10)
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+
+    ax = axes[1, 0]
+    for wh in report.whiteness:
+        ax.plot(1e3 * wh.lags_s, wh.acf, lw=1, label=f"{wh.signal}: {wh.verdict} "
+                f"(LB p {wh.p_value:.2g})")
+    band = report.whiteness[0].band
+    ax.axhspan(-band, band, color="k", alpha=0.12, lw=0, label="95 % band (white)")
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_xlabel("lag [ms]")
+    ax.set_ylabel("autocorrelation")
+    ax.set_title(f"residual whiteness (at {report.test_rate_hz:g} Hz)", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+    ax = axes[1, 1]
+    for k, xc in enumerate(report.xcorr[top * n_in:(top + 1) * n_in]):
+        if not np.isfinite(xc.peak_value):
+            continue
+        ax.plot(1e3 * xc.lags_s, xc.xcorr, lw=1, color=f"C{k}", label=f"{xc.input}: {xc.verdict}")
+        ax.axhline(xc.verdict_band, color=f"C{k}", ls="--", lw=0.8)
+        ax.axhline(-xc.verdict_band, color=f"C{k}", ls="--", lw=0.8)
+    if n_in:
+        b = report.xcorr[top * n_in].band
+        ax.axhspan(-b, b, color="k", alpha=0.12, lw=0, label="95 % band; dashed: verdict band")
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_xlabel("lag [ms] (positive: residual follows the input)")
+    ax.set_ylabel("cross-correlation")
+    ax.set_title(f"input x residual of {sig[top]}", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+    ax = axes[1, 2]
+    f_max = float(bg.bands_hz[-1, 1])
+    for k, c in enumerate(report.coherence[top * n_in:(top + 1) * n_in]):
+        if not np.isfinite(c.peak):
+            continue
+        sel = (c.f_hz > 0) & (c.f_hz <= f_max)
+        ax.semilogx(c.f_hz[sel], c.coherence[sel], lw=1, color=f"C{k}",
+                    label=f"{c.input}: peak {c.peak:.2f} at {c.peak_hz:.3g} Hz")
+        ax.axhline(c.threshold, color=f"C{k}", ls="--", lw=0.8)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("coherence input -> residual")
+    ax.set_title(f"coherence with the inputs, {sig[top]} (dashed: significance)", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.suptitle(title, fontsize=12)
+    return _save(fig, path)

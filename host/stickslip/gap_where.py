@@ -1,0 +1,875 @@
+"""Where a simulation disagrees with its measurement: the "Where" step of the
+sim-to-real diagnosis (issue 6).
+
+Model-agnostic: a run is arrays of measured and simulated outputs on one uniform
+time base, plus the inputs that drove both. The residual r = measured - simulated
+is localized
+
+* by signal: NRMSE = RMS(r) / RMS(measured - its mean) and the fit index
+  100 (1 - NRMSE); the share of each signal in the normalized residual energy;
+* by regime, judged from the *measured* regime signal (the bit speed): stick,
+  slip, transitions (+-transition_s around a stick <-> slip switch) and steady
+  rotation; the time share of each and its share of the residual energy;
+* by frequency band (Welch PSD of r) and by input (input -> residual coherence);
+* by time window (window RMS and a drift test) and by run / set-point;
+* with residual tests: whiteness (autocorrelation, Ljung-Box) and input-residual
+  cross-correlation, each with its confidence band.
+
+Also the signature helpers the ranking step calls (pure functions):
+once_per_rev_amplitude, lag_peak, trend.
+
+Units: time s, frequency Hz, speeds rad/s, forces N; each signal keeps its own
+unit in RMS values, shares and correlations are dimensionless.
+
+Example::
+
+    rep = localize([GapRun("r1", 1000.0, measured, simulated, inputs)])
+    print("\\n".join(rep.summary()))
+    json.dumps(rep.as_dict())
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from scipy import stats
+from scipy.ndimage import maximum_filter1d, uniform_filter1d
+from scipy.signal import csd, welch
+
+from .analysis import stuck_intervals
+
+__all__ = [
+    "DEFAULT_BANDS_HZ",
+    "REGIMES",
+    "BandGap",
+    "Coherence",
+    "CrossCorrelation",
+    "GapRun",
+    "LagPeak",
+    "OncePerRev",
+    "RegimeGap",
+    "RunGap",
+    "SignalGap",
+    "Trend",
+    "WhereReport",
+    "Whiteness",
+    "lag_peak",
+    "localize",
+    "once_per_rev_amplitude",
+    "regime_masks",
+    "trend",
+]
+
+#: Mutually exclusive regimes, in the order they claim a sample: a transition
+#: sample is not also counted as stick or slip, steady rotation is slip that is
+#: far from any stick and nearly constant, "slip" is the rest of the sliding.
+REGIMES = ("transition", "stick", "steady", "slip")
+DEFAULT_BANDS_HZ = ((0.0, 1.0), (1.0, 3.0), (3.0, 10.0), (10.0, 30.0), (30.0, 100.0))
+
+
+@dataclass(frozen=True)
+class GapRun:
+    """One recording and its simulation (any object with these attributes works).
+
+    Attributes:
+        name: run label.
+        rate_hz: uniform sample rate of all arrays, Hz.
+        measured, simulated: output signal -> (N,) samples, same keys (e.g.
+            "w_motor", "w_rotor1" in rad/s, "force" in N); NaN (e.g. before
+            a filter or the simulation has started) is ignored.
+        inputs: input -> (N,) samples (e.g. "duty", "force_cmd").
+        setpoint: label of the run's operating point, e.g. {"duty": 0.3, "normal_N": 10}.
+        regime_signal: measured signal that defines the regimes (bit speed), rad/s.
+        stick_threshold_rad_s: |w| below it is stick; a measured speed never
+            reads exactly 0, hence well above the simulation's 1e-3.
+    """
+
+    name: str
+    rate_hz: float
+    measured: Mapping[str, np.ndarray]
+    simulated: Mapping[str, np.ndarray]
+    inputs: Mapping[str, np.ndarray] = field(default_factory=dict)
+    setpoint: Mapping[str, float] = field(default_factory=dict)
+    regime_signal: str = "w_rotor1"
+    stick_threshold_rad_s: float = 0.05
+
+
+# ---- results -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SignalGap:
+    """Overall gap of one signal, pooled over runs.
+
+    Attributes:
+        rms: residual RMS, unit of the signal.
+        nrmse: RMS(r) / RMS(measured - run mean), - (0: perfect, 1: no better
+            than the mean).
+        fit_percent: 100 (1 - nrmse).
+        energy_share: share of this signal in the normalized residual energy
+            (sum over signals of nrmse^2 weights), -.
+    """
+
+    signal: str
+    rms: float
+    nrmse: float
+    fit_percent: float
+    energy_share: float
+
+
+@dataclass(frozen=True)
+class RegimeGap:
+    """Residual by regime (axes: signals x REGIMES).
+
+    Attributes:
+        time_share: (G,) share of the time in each regime, -.
+        rms: (S, G) residual RMS in each regime, unit of the signal (nan: absent).
+        energy_share: (S, G) share of each signal's residual energy, rows sum to 1.
+        cell_share: (S, G) share of the total normalized residual energy.
+        concentrated: per signal, the regime with the highest residual energy per
+            unit time relative to the rest of the record, if that contrast reaches
+            the concentration ratio; else None (spread over the regimes).
+        overall: the same for the normalized energy of all signals.
+    """
+
+    regimes: tuple[str, ...]
+    time_share: np.ndarray
+    rms: np.ndarray
+    energy_share: np.ndarray
+    cell_share: np.ndarray
+    concentrated: tuple[str | None, ...]
+    overall: str | None
+
+
+@dataclass(frozen=True)
+class BandGap:
+    """Residual energy by frequency band (signals x bands).
+
+    Attributes:
+        bands_hz: (B, 2) [low, high) edges, Hz, clipped at Nyquist.
+        share: (S, B) share of each signal's residual mean square in each band
+            (the mean, a bias, falls in the lowest band).
+        rest_share: (S,) share outside all bands.
+        dominant: per signal, the label of the band with the largest share.
+        f_hz, psd: (F,) and (S, F) residual PSD pooled over runs, unit^2/Hz.
+    """
+
+    bands_hz: np.ndarray
+    share: np.ndarray
+    rest_share: np.ndarray
+    dominant: tuple[str, ...]
+    f_hz: np.ndarray
+    psd: np.ndarray
+
+
+@dataclass(frozen=True)
+class Coherence:
+    """Magnitude-squared coherence input -> residual, pooled over runs.
+
+    Attributes:
+        threshold: coherence that independent signals exceed at no frequency
+            bin with probability alpha (Bonferroni over the bins), -.
+        significant: peak > threshold (False for a constant input).
+    """
+
+    signal: str
+    input: str
+    f_hz: np.ndarray
+    coherence: np.ndarray
+    peak: float
+    peak_hz: float
+    threshold: float
+    significant: bool
+
+
+@dataclass(frozen=True)
+class Whiteness:
+    """Residual autocorrelation test (pooled over runs, at test_rate_hz).
+
+    Attributes:
+        lags_s: (K,) lags 1..K, s.
+        acf: (K,) normalized autocorrelation.
+        band: 1.96 / sqrt(N), the 95 % band of a white residual.
+        q_stat, p_value: Ljung-Box statistic over the K lags and its chi2(K) p-value.
+        fraction_outside: share of the K lags outside the band (0.05 if white).
+        white: p_value > alpha.
+    """
+
+    signal: str
+    lags_s: np.ndarray
+    acf: np.ndarray
+    band: float
+    q_stat: float
+    p_value: float
+    fraction_outside: float
+    white: bool
+
+    @property
+    def verdict(self) -> str:
+        return "white" if self.white else "not white"
+
+
+@dataclass(frozen=True)
+class CrossCorrelation:
+    """Input-residual cross-correlation (pooled over runs, at test_rate_hz).
+
+    Attributes:
+        lags_s: (2K+1,) lags, s; positive: the residual follows the input.
+        xcorr: normalized cross-correlation at those lags (nan: constant input).
+        band: 1.96 / sqrt(N), the classic 95 % band (one of the two white).
+        verdict_band: the band the verdict uses: Bonferroni over the 2K+1 lags and
+            widened by the two signals' own autocorrelation (Bartlett), so that a
+            coloured input and a coloured residual do not look correlated.
+        fraction_outside: share of the lags outside ``band``.
+        peak_lag_s, peak_value: see lag_peak.
+        correlated: |peak_value| > verdict_band.
+    """
+
+    signal: str
+    input: str
+    lags_s: np.ndarray
+    xcorr: np.ndarray
+    band: float
+    verdict_band: float
+    fraction_outside: float
+    peak_lag_s: float
+    peak_value: float
+    correlated: bool
+
+    @property
+    def verdict(self) -> str:
+        if not np.isfinite(self.peak_value):
+            return "constant input"
+        if not self.correlated:
+            return "uncorrelated"
+        return f"correlated at lag {self.peak_lag_s * 1e3:.0f} ms"
+
+
+@dataclass(frozen=True)
+class Trend:
+    """Monotonic trend of values over time.
+
+    Attributes:
+        rho, p_value: Spearman rank correlation with time and its p-value.
+        slope_per_s: least-squares slope, unit of the values per s.
+        relative_change: slope x time span / mean value, - (0.5: +50 % over the span).
+        n: points used.
+    """
+
+    rho: float
+    p_value: float
+    slope_per_s: float
+    relative_change: float
+    n: int
+
+
+@dataclass(frozen=True)
+class RunGap:
+    """Gap of one run / set-point.
+
+    Attributes:
+        rms, nrmse: (S,) per signal, as in SignalGap.
+        window_t_s: (W,) window centres from the run start, s.
+        window_rms: (S, W) residual RMS per window (nan: too few valid samples).
+        trends: per signal, trend of window_rms within the run.
+    """
+
+    name: str
+    setpoint: dict[str, float]
+    rms: np.ndarray
+    nrmse: np.ndarray
+    window_t_s: np.ndarray
+    window_rms: np.ndarray
+    trends: tuple[Trend, ...]
+
+
+@dataclass(frozen=True)
+class LagPeak:
+    """Peak of a normalized cross-correlation.
+
+    Attributes:
+        lag_s: lag of the peak, s (positive: the residual follows the input).
+        value: normalized cross-correlation there, -1..1.
+        band: 1.96 / sqrt(N).
+    """
+
+    lag_s: float
+    value: float
+    band: float
+
+
+@dataclass(frozen=True)
+class OncePerRev:
+    """Residual projected on cos / sin of a rotor angle.
+
+    Attributes:
+        amplitude: A of r ~ A cos(angle + phase) + c, unit of the residual.
+        phase_rad: phase.
+        relative: amplitude / RMS(residual - mean), -.
+        p_value: F-test of the two regressors, degrees of freedom reduced by the
+            residual's autocorrelation (nan below 2 revolutions).
+        n_revolutions: angle span / 2 pi.
+    """
+
+    amplitude: float
+    phase_rad: float
+    relative: float
+    p_value: float
+    n_revolutions: float
+
+
+@dataclass(frozen=True)
+class WhereReport:
+    """Where the gap lies; see localize. Per-signal tuples follow ``signals``;
+    per-(signal, input) tuples are signal-major."""
+
+    signals: tuple[str, ...]
+    inputs: tuple[str, ...]
+    rate_hz: float
+    test_rate_hz: float
+    gaps: tuple[SignalGap, ...]
+    regimes: RegimeGap
+    bands: BandGap
+    coherence: tuple[Coherence, ...]
+    whiteness: tuple[Whiteness, ...]
+    xcorr: tuple[CrossCorrelation, ...]
+    trends: tuple[Trend, ...]
+    runs: tuple[RunGap, ...]
+    alpha: float
+
+    def summary(self) -> list[str]:
+        """Short human-readable lines: the main signal first, then per signal
+        carrying >= 10 % of the energy: regime, band, tests, drift; last the
+        worst run."""
+        order = sorted(range(len(self.signals)), key=lambda i: -self.gaps[i].energy_share)
+        top = self.gaps[order[0]]
+        others = ", ".join(f"{self.gaps[i].signal} {100 * self.gaps[i].energy_share:.0f} %"
+                           for i in order[1:])
+        lines = [f"the gap is in {top.signal} ({100 * top.energy_share:.0f} % of the "
+                 f"normalized residual energy; NRMSE {top.nrmse:.2f}, fit "
+                 f"{top.fit_percent:.0f} %)" + (f"; {others}" if others else "")]
+        for i in order:
+            if self.gaps[i].energy_share < 0.1 and i != order[0]:
+                continue
+            lines.append(f"{self.signals[i]}: " + "; ".join(self._signal_parts(i)))
+        if len(self.runs) > 1:
+            j = order[0]
+            ranked = sorted(self.runs, key=lambda r: -r.nrmse[j])
+            label = lambda r: r.name + (f" ({', '.join(f'{k} {v:g}' for k, v in r.setpoint.items())})"
+                                        if r.setpoint else "")
+            lines.append(f"largest gap in {self.signals[j]} at run {label(ranked[0])}: NRMSE "
+                         f"{ranked[0].nrmse[j]:.2f}; smallest at {label(ranked[-1])}: "
+                         f"{ranked[-1].nrmse[j]:.2f}")
+        return lines
+
+    def _signal_parts(self, i: int) -> list[str]:
+        rg, g = self.regimes, self.regimes.concentrated[i]
+        if g is None:
+            parts = ["spread over the regimes"]
+        else:
+            k = rg.regimes.index(g)
+            parts = [f"concentrated in {g} ({100 * rg.energy_share[i, k]:.0f} % of the energy "
+                     f"in {100 * rg.time_share[k]:.0f} % of the time)"]
+        b = int(np.argmax(self.bands.share[i]))
+        rest = float(self.bands.rest_share[i])
+        if rest > self.bands.share[i, b]:
+            lo, hi = self.bands.bands_hz[0, 0], self.bands.bands_hz[-1, 1]
+            parts.append(f"mostly outside {lo:g}-{hi:g} Hz ({100 * rest:.0f} %)")
+        else:
+            parts.append(f"{self.bands.dominant[i]} band ({100 * self.bands.share[i, b]:.0f} %)")
+        wh = self.whiteness[i]
+        parts.append(f"residual {wh.verdict} (Ljung-Box p {wh.p_value:.2g}, "
+                     f"{100 * wh.fraction_outside:.0f} % of lags outside the band)")
+        n_in = len(self.inputs)
+        for x in self.xcorr[i * n_in:(i + 1) * n_in]:
+            if x.correlated:
+                parts.append(f"{x.verdict.replace('correlated', 'correlated with ' + x.input)} "
+                             f"(r {x.peak_value:+.2f})")
+        for c in self.coherence[i * n_in:(i + 1) * n_in]:
+            if c.significant:
+                parts.append(f"coherent with {c.input} at {c.peak_hz:.3g} Hz ({c.peak:.2f})")
+        tr = self.trends[i]
+        if np.isfinite(tr.p_value) and tr.p_value < self.alpha:
+            way = "grows" if tr.rho > 0 else "shrinks"
+            parts.append(f"drift: residual RMS {way} within runs ({100 * tr.relative_change:+.0f} "
+                         f"% over a run, Spearman p {tr.p_value:.2g})")
+        return parts
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-safe nested dict (arrays as lists, nan / inf as None)."""
+        return _jsonable(self)
+
+
+def _jsonable(x: Any) -> Any:
+    if is_dataclass(x) and not isinstance(x, type):
+        out = {f.name: _jsonable(getattr(x, f.name)) for f in fields(x)}
+        for name in ("verdict",):
+            if hasattr(type(x), name):
+                out[name] = getattr(x, name)
+        return out
+    if isinstance(x, Mapping):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    return x
+
+
+# ---- signal helpers ------------------------------------------------------------
+
+
+def _longest_finite(ok: np.ndarray) -> slice:
+    """The longest run of True: spectra and correlations need contiguous samples."""
+    m = np.concatenate([[0], ok.astype(np.int8), [0]])
+    d = np.diff(m)
+    first, end = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    if not first.size:
+        return slice(0, 0)
+    k = int(np.argmax(end - first))
+    return slice(int(first[k]), int(end[k]))
+
+
+def _lagged_sums(x: np.ndarray, y: np.ndarray, max_lag: int) -> np.ndarray:
+    """sum_t x[t] y[t + k] for k = -max_lag..max_lag (FFT, zero-padded: no wrap)."""
+    nfft = 1 << int(math.ceil(math.log2(max(2 * x.size, 2))))
+    c = np.fft.irfft(np.conj(np.fft.rfft(x, nfft)) * np.fft.rfft(y, nfft), nfft)
+    return np.concatenate([c[nfft - max_lag:], c[:max_lag + 1]])
+
+
+def _block_mean(x: np.ndarray, q: int) -> np.ndarray:
+    """Means of consecutive blocks of q samples: white noise stays exactly white
+    (unlike a filter's passband edge), at 1/q of the cost of the tests."""
+    n = x.size // q
+    return x[:n * q].reshape(n, q).mean(axis=1)
+
+
+def _inflation(rho_a: np.ndarray, rho_b: np.ndarray) -> float:
+    """Bartlett's variance factor of a correlation between two autocorrelated
+    series: 1 + 2 sum_k w_k rho_a(k) rho_b(k) over lags k >= 1 (triangular taper
+    w_k), at least 1 so that a white series is never made more significant."""
+    k = min(rho_a.size, rho_b.size)
+    w = 1.0 - np.arange(1, k + 1) / (k + 1)
+    return max(1.0, 1.0 + 2.0 * float(np.sum(w * rho_a[:k] * rho_b[:k])))
+
+
+def _acf(x: np.ndarray, max_lag: int) -> np.ndarray:
+    """Normalized autocorrelation at lags 1..max_lag of a mean-removed series."""
+    c = _lagged_sums(x, x, max_lag)[max_lag:]
+    return c[1:] / c[0] if c[0] > 0 else np.zeros(max_lag)
+
+
+def _pick_peak(xc: np.ndarray, lags: np.ndarray) -> int:
+    """Index of the peak of a cross-correlation: the largest |value|, except that
+    a model-vs-rig delay d gives r ~ y(t - d) - y(t), i.e. a pair of equal and
+    opposite extremes at lags 0 and d; then the non-zero one is the delay."""
+    a = np.abs(np.nan_to_num(xc))
+    i = int(np.argmax(a))
+    if lags[i] == 0:
+        opp = np.where((lags != 0) & (np.sign(xc) == -np.sign(xc[i])), a, 0.0)
+        j = int(np.argmax(opp))
+        if opp[j] >= 0.8 * a[i]:
+            return j
+    return i
+
+
+# ---- signature helpers (called by the ranking step) ---------------------------------
+
+
+def lag_peak(input: np.ndarray, residual: np.ndarray, rate_hz: float,
+             max_lag_s: float) -> LagPeak:
+    """Lag (s) and normalized value of the peak cross-correlation between an input
+    and a residual (means removed, NaN samples dropped) over lags -max_lag_s..
+    max_lag_s; positive: the residual follows the input (a delay the model lacks
+    shows at +delay, see _pick_peak). band: 1.96 / sqrt(N)."""
+    u = np.asarray(input, dtype=np.float64)
+    r = np.asarray(residual, dtype=np.float64)
+    sl = _longest_finite(np.isfinite(u) & np.isfinite(r))
+    u, r = u[sl] - u[sl].mean(), r[sl] - r[sl].mean()
+    den = math.sqrt(float(u @ u) * float(r @ r))
+    band = 1.96 / math.sqrt(max(u.size, 1))
+    if den == 0.0:
+        return LagPeak(float("nan"), float("nan"), band)
+    k = max(0, min(int(round(max_lag_s * rate_hz)), u.size - 1))
+    xc = _lagged_sums(u, r, k) / den
+    lags = np.arange(-k, k + 1)
+    i = _pick_peak(xc, lags)
+    return LagPeak(float(lags[i] / rate_hz), float(xc[i]), band)
+
+
+def once_per_rev_amplitude(residual: np.ndarray, angle_rad: np.ndarray) -> OncePerRev:
+    """Once-per-revolution content of a residual (position-dependent friction,
+    run-out): least squares r = a cos(angle) + b sin(angle) + c over the finite
+    samples, amplitude A = hypot(a, b) and an F-test of (a, b) against the rest
+    of the residual, whose degrees of freedom are divided by Bartlett's factor
+    (the residual's autocorrelation x the regressors', up to 4 sqrt(N) lags) so
+    that a coloured residual does not pass for a signature."""
+    r = np.asarray(residual, dtype=np.float64)
+    th = np.asarray(angle_rad, dtype=np.float64)
+    ok = np.isfinite(r) & np.isfinite(th)
+    r, th = r[ok], th[ok]
+    n = r.size
+    n_rev = float(np.ptp(th) / (2 * math.pi)) if n else 0.0
+    X = np.column_stack([np.cos(th), np.sin(th), np.ones(n)])
+    beta, *_ = np.linalg.lstsq(X, r, rcond=None)
+    e = r - X @ beta
+    rss1, rss0 = float(e @ e), float(np.sum((r - r.mean()) ** 2))
+    amp = float(math.hypot(beta[0], beta[1]))
+    rms = math.sqrt(rss0 / n) if n else float("nan")
+    p = float("nan")
+    if n_rev >= 2 and rss1 > 0 and n > 10:
+        lag = min(n // 4, int(4 * math.sqrt(n)))
+        rho_e = _acf(e - e.mean(), lag)
+        infl = max(_inflation(rho_e, _acf(X[:, j] - X[:, j].mean(), lag)) for j in (0, 1))
+        df2 = max(n / infl - 3.0, 1.0)
+        f_stat = ((rss0 - rss1) / 2.0) / (rss1 / (n - 3)) / infl
+        p = float(stats.f.sf(f_stat, 2, df2))
+    return OncePerRev(amp, float(math.atan2(-beta[1], beta[0])),
+                      amp / rms if rms > 0 else float("nan"), p, n_rev)
+
+
+def trend(residual_window_rms: np.ndarray, t: np.ndarray) -> Trend:
+    """Monotonic trend (drift) of window RMS values against their times t (s):
+    Spearman's rho and p-value (rank-based: robust to a few outlier windows),
+    plus the least-squares slope for its size. Non-finite points are dropped."""
+    y = np.asarray(residual_window_rms, dtype=np.float64)
+    x = np.asarray(t, dtype=np.float64)
+    ok = np.isfinite(y) & np.isfinite(x)
+    x, y = x[ok], y[ok]
+    nan = float("nan")
+    if y.size < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return Trend(nan, nan, nan, nan, int(y.size))
+    rho, p = stats.spearmanr(x, y)
+    slope = float(np.polyfit(x, y, 1)[0])
+    mean = float(y.mean())
+    return Trend(float(rho), float(p), slope,
+                 slope * float(np.ptp(x)) / mean if mean != 0 else nan, int(y.size))
+
+
+# ---- regimes -------------------------------------------------------------------
+
+
+def regime_masks(
+    w: np.ndarray,
+    rate_hz: float,
+    stick_threshold_rad_s: float = 0.05,
+    transition_s: float = 0.02,
+    steady_window_s: float = 0.5,
+    steady_rtol: float = 0.05,
+) -> dict[str, np.ndarray]:
+    """Exclusive boolean masks of REGIMES over the samples of the measured bit
+    speed w (rad/s); NaN samples are in none.
+
+    stick: |w| < threshold; transition: within +-transition_s of a stick <-> slip
+    switch (takes precedence); steady: sliding with no stick within
+    +-steady_window_s / 2 and a running std / |running mean| below steady_rtol
+    over that window; slip: the other sliding samples."""
+    w = np.asarray(w, dtype=np.float64)
+    valid = np.isfinite(w)
+    idx = np.arange(w.size)
+    # fill NaN from the neighbours so the gap makes no fake stick or switch
+    wf = np.interp(idx, idx[valid], w[valid]) if valid.any() else np.zeros(w.size)
+    stuck = np.abs(wf) < stick_threshold_rad_s
+    t = idx / rate_hz
+    iv = stuck_intervals(t, stuck)
+    starts = np.rint(iv[:, 0] * rate_hz).astype(int)
+    ends = np.rint(iv[:, 1] * rate_hz).astype(int) + 1
+    switch = np.zeros(w.size, bool)
+    switch[starts[starts > 0]] = True
+    switch[ends[ends < w.size]] = True
+    half = int(round(transition_s * rate_hz))
+    trans = maximum_filter1d(switch.astype(np.uint8), 2 * half + 1).astype(bool)
+    win = max(3, int(round(steady_window_s * rate_hz)) | 1)
+    near_stick = maximum_filter1d(stuck.astype(np.uint8), win).astype(bool)
+    mean = uniform_filter1d(wf, win)
+    var = np.maximum(uniform_filter1d(wf * wf, win) - mean * mean, 0.0)
+    calm = np.sqrt(var) < steady_rtol * np.abs(mean)
+    stick = stuck & ~trans
+    steady = ~stuck & ~trans & ~near_stick & calm
+    slip = ~stuck & ~trans & ~steady
+    return {"transition": trans & valid, "stick": stick & valid,
+            "steady": steady & valid, "slip": slip & valid}
+
+
+# ---- localize ------------------------------------------------------------------
+
+
+def _band_label(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g} Hz"
+
+
+def _concentrated(energy: np.ndarray, time: np.ndarray, min_time: float,
+                  ratio: float) -> str | None:
+    """The regime where the residual energy per unit time is highest relative to
+    the rest of the record (energy / time inside over energy / time outside), if
+    that contrast is >= ratio. Inside over *outside*, not over the mean, so that a
+    regime holding most of the time can still be named."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = energy / time
+        outside = (1.0 - energy) / (1.0 - time)
+        q = np.where(time >= min_time, np.where(outside > 0, inside / outside, np.inf), 0.0)
+    k = int(np.argmax(q))
+    return REGIMES[k] if q[k] >= ratio else None
+
+
+def localize(
+    runs: Sequence[GapRun],
+    *,
+    transition_s: float = 0.02,
+    steady_window_s: float = 0.5,
+    steady_rtol: float = 0.05,
+    bands_hz: Sequence[tuple[float, float]] = DEFAULT_BANDS_HZ,
+    resolution_hz: float = 0.25,
+    window_s: float = 1.0,
+    max_lag_s: float = 0.2,
+    test_rate_hz: float = 250.0,
+    alpha: float = 0.01,
+    concentration_ratio: float = 2.0,
+    min_time_share: float = 0.01,
+) -> WhereReport:
+    """Localize the residual measured - simulated of ``runs`` (see the module doc).
+
+    Args:
+        runs: GapRun-like objects sharing one rate_hz and the same signal keys.
+        transition_s, steady_window_s, steady_rtol: regime definitions (regime_masks).
+        bands_hz: [low, high) bands, Hz, clipped at Nyquist.
+        resolution_hz: Welch bin spacing (one grid for all runs, so spectra pool).
+        window_s: time window of the window RMS and drift test, s.
+        max_lag_s: largest lag of the whiteness and cross-correlation tests, s.
+        test_rate_hz: the tests run on block means down to about this rate (a
+            1 kHz residual has ~1 ms structure nobody asks about; this keeps 10 x
+            60 s well under a second).
+        alpha: significance level of all verdicts.
+        concentration_ratio, min_time_share: a regime "concentrates" the gap when
+            its residual energy per unit time is >= concentration_ratio times that
+            of the rest of the record and it holds at least min_time_share of the time.
+    """
+    if not runs:
+        raise ValueError("no runs")
+    rate = float(runs[0].rate_hz)
+    if any(abs(float(r.rate_hz) - rate) > 1e-9 * rate for r in runs):
+        raise ValueError("all runs must share one rate_hz (resample first)")
+    signals = tuple(runs[0].measured)
+    inputs = tuple(runs[0].inputs)
+    for r in runs:
+        if set(r.measured) != set(signals) or set(r.simulated) != set(signals):
+            raise ValueError(f"run {r.name}: measured and simulated must have the signals "
+                             f"{signals}")
+        if set(r.inputs) != set(inputs):
+            raise ValueError(f"run {r.name}: inputs must be {inputs}")
+        if r.regime_signal not in r.measured:
+            raise ValueError(f"run {r.name}: regime signal {r.regime_signal!r} not measured")
+    S, I, G = len(signals), len(inputs), len(REGIMES)
+    nyq = rate / 2.0
+    bands = np.array([(lo, min(hi, nyq)) for lo, hi in bands_hz if lo < nyq], dtype=np.float64)
+    nperseg = 1 << int(round(math.log2(rate / resolution_hz)))
+    q = max(1, int(rate // test_rate_hz))
+    t_rate = rate / q
+    K = max(1, int(round(max_lag_s * t_rate)))
+
+    # pooled accumulators
+    res_sq = np.zeros(S)          # sum r^2
+    dev_sq = np.zeros(S)          # sum (m - run mean)^2
+    n_valid = np.zeros(S)
+    reg_sq = np.zeros((S, G))
+    reg_n = np.zeros((S, G))
+    time_n = np.zeros(G)
+    band_e = np.zeros((S, bands.shape[0]))
+    total_e = np.zeros(S)
+    f_ref = np.fft.rfftfreq(nperseg, 1.0 / rate)
+    psd_sum = np.zeros((S, f_ref.size))
+    psd_n = np.zeros(S)
+    puu = np.zeros((S, I, f_ref.size))
+    prr = np.zeros((S, I, f_ref.size))
+    pur = np.zeros((S, I, f_ref.size), dtype=np.complex128)
+    n_seg = np.zeros((S, I))
+    acf_sum = np.zeros((S, K + 1))
+    xc_sum = np.zeros((S, I, 2 * K + 1))
+    uu_sum = np.zeros((S, I))
+    rr_sum = np.zeros((S, I))
+    uacf_sum = np.zeros((S, I, K + 1))
+    n_test = np.zeros(S)
+    n_xtest = np.zeros((S, I))
+    pooled_t: list[list[np.ndarray]] = [[] for _ in range(S)]
+    pooled_y: list[list[np.ndarray]] = [[] for _ in range(S)]
+    run_gaps: list[RunGap] = []
+    win = max(1, int(round(window_s * rate)))
+
+    for run in runs:
+        masks = regime_masks(run.measured[run.regime_signal], rate, run.stick_threshold_rad_s,
+                             transition_s, steady_window_s, steady_rtol)
+        n = masks["stick"].size
+        time_n += [masks[g].sum() for g in REGIMES]
+        n_w = n // win
+        wt = (np.arange(n_w) + 0.5) * win / rate
+        r_rms, r_nrmse = np.full(S, np.nan), np.full(S, np.nan)
+        w_rms = np.full((S, n_w), np.nan)
+        trs = []
+        u_all = {k: np.asarray(run.inputs[k], dtype=np.float64) for k in inputs}
+        for s, name in enumerate(signals):
+            m = np.asarray(run.measured[name], dtype=np.float64)
+            r = m - np.asarray(run.simulated[name], dtype=np.float64)
+            ok = np.isfinite(r) & np.isfinite(run.measured[run.regime_signal])
+            rv = r[ok]
+            if rv.size:
+                e, d = float(rv @ rv), float(np.sum((m[ok] - m[ok].mean()) ** 2))
+                res_sq[s] += e
+                dev_sq[s] += d
+                n_valid[s] += rv.size
+                r_rms[s] = math.sqrt(e / rv.size)
+                r_nrmse[s] = math.sqrt(e / d) if d > 0 else float("nan")
+            for k, g in enumerate(REGIMES):
+                sel = masks[g] & ok
+                reg_sq[s, k] += float(np.sum(r[sel] ** 2))
+                reg_n[s, k] += sel.sum()
+            # windows: RMS where at least half the samples are valid
+            rz = np.where(ok, r, 0.0)[:n_w * win].reshape(n_w, win)
+            cnt = ok[:n_w * win].reshape(n_w, win).sum(axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                w_rms[s] = np.where(cnt >= win / 2, np.sqrt((rz ** 2).sum(axis=1) / cnt), np.nan)
+            trs.append(trend(w_rms[s], wt))
+            good = np.isfinite(w_rms[s])
+            if good.sum() >= 2 and np.median(w_rms[s][good]) > 0:
+                pooled_t[s].append(wt[good])
+                pooled_y[s].append(w_rms[s][good] / np.median(w_rms[s][good]))
+            # spectra on the longest contiguous stretch
+            sl = _longest_finite(ok)
+            rs = r[sl]
+            if rs.size >= 16:
+                nps = min(nperseg, rs.size)
+                f, p = welch(rs, fs=rate, nperseg=nps, detrend=False)
+                df = f[1] - f[0]
+                total_e[s] += float(p.sum() * df) * rs.size
+                for b, (lo, hi) in enumerate(bands):
+                    band_e[s, b] += float(p[(f >= lo) & (f < hi)].sum() * df) * rs.size
+                psd_sum[s] += np.interp(f_ref, f, p) * rs.size
+                psd_n[s] += rs.size
+                # residual tests at the reduced rate
+                rb = _block_mean(rs, q)
+                if rb.size > K + 1:
+                    rb = rb - rb.mean()
+                    acf_sum[s] += _lagged_sums(rb, rb, K)[K:]
+                    n_test[s] += rb.size
+            for i, key in enumerate(inputs):
+                u = u_all[key]
+                sl2 = _longest_finite(ok & np.isfinite(u))
+                us, rs2 = u[sl2], r[sl2]
+                if us.size < 16 or np.ptp(us) == 0:
+                    continue
+                nps = min(nperseg, us.size)
+                f, pu = welch(us, fs=rate, nperseg=nps)
+                _, pr = welch(rs2, fs=rate, nperseg=nps)
+                _, pc = csd(us, rs2, fs=rate, nperseg=nps)
+                puu[s, i] += np.interp(f_ref, f, pu) * us.size
+                prr[s, i] += np.interp(f_ref, f, pr) * us.size
+                pur[s, i] += (np.interp(f_ref, f, pc.real) + 1j * np.interp(f_ref, f, pc.imag)) \
+                    * us.size
+                n_seg[s, i] += us.size / nps
+                ub, rb2 = _block_mean(us, q), _block_mean(rs2, q)
+                if ub.size > K + 1:
+                    ub, rb2 = ub - ub.mean(), rb2 - rb2.mean()
+                    xc_sum[s, i] += _lagged_sums(ub, rb2, K)
+                    uu_sum[s, i] += float(ub @ ub)
+                    rr_sum[s, i] += float(rb2 @ rb2)
+                    uacf_sum[s, i] += _lagged_sums(ub, ub, K)[K:]
+                    n_xtest[s, i] += ub.size
+        run_gaps.append(RunGap(run.name, dict(getattr(run, "setpoint", None) or {}), r_rms,
+                               r_nrmse, wt, w_rms, tuple(trs)))
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        nrmse = np.sqrt(res_sq / dev_sq)
+        norm_e = np.where(dev_sq > 0, res_sq / dev_sq, 0.0)
+        e_share = norm_e / norm_e.sum() if norm_e.sum() > 0 else np.zeros(S)
+        gaps = tuple(SignalGap(signals[s], float(np.sqrt(res_sq[s] / n_valid[s])),
+                               float(nrmse[s]), float(100 * (1 - nrmse[s])), float(e_share[s]))
+                     for s in range(S))
+        time_share = time_n / time_n.sum()
+        reg_rms = np.sqrt(reg_sq / reg_n)
+        reg_share = reg_sq / res_sq[:, None]
+        cell = reg_sq / dev_sq[:, None]
+        cell = cell / np.nansum(cell) if np.nansum(cell) > 0 else cell
+    reg_share = np.nan_to_num(reg_share)
+    cell = np.nan_to_num(cell)
+    regimes = RegimeGap(
+        REGIMES, time_share, reg_rms, reg_share, cell,
+        tuple(_concentrated(reg_share[s], time_share, min_time_share, concentration_ratio)
+              for s in range(S)),
+        _concentrated(cell.sum(axis=0), time_share, min_time_share, concentration_ratio))
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.nan_to_num(band_e / total_e[:, None])
+        psd_mean = psd_sum / np.maximum(psd_n, 1.0)[:, None]
+    labels = [_band_label(lo, hi) for lo, hi in bands]
+    band_gap = BandGap(bands, share, np.clip(1.0 - share.sum(axis=1), 0.0, 1.0),
+                       tuple(labels[int(np.argmax(share[s]))] for s in range(S)), f_ref,
+                       psd_mean)
+
+    # coherence and its significance level: for d independent averages the
+    # coherence of independent signals exceeds c with probability (1 - c)^(d-1);
+    # Bonferroni over the bins up to the last band
+    in_band = (f_ref > 0) & (f_ref < bands[-1, 1])
+    coh_list = []
+    for s in range(S):
+        for i in range(I):
+            with np.errstate(invalid="ignore", divide="ignore"):
+                coh = np.nan_to_num(np.abs(pur[s, i]) ** 2 / (puu[s, i] * prr[s, i]))
+            d = max(n_seg[s, i], 2.0)
+            thr = 1.0 - (alpha / max(int(in_band.sum()), 1)) ** (1.0 / (d - 1.0))
+            if n_seg[s, i] > 0:
+                j = int(np.argmax(np.where(in_band, coh, -1.0)))
+                peak, peak_hz = float(coh[j]), float(f_ref[j])
+            else:
+                peak, peak_hz = float("nan"), float("nan")
+            coh_list.append(Coherence(signals[s], inputs[i], f_ref, coh, peak, peak_hz, thr,
+                                      bool(peak > thr)))
+
+    lags_s = np.arange(1, K + 1) / t_rate
+    white_list = []
+    rho_r = np.zeros((S, K))
+    for s in range(S):
+        N = n_test[s]
+        c0 = acf_sum[s, 0]
+        rho = acf_sum[s, 1:] / c0 if c0 > 0 else np.zeros(K)
+        rho_r[s] = rho
+        band = 1.96 / math.sqrt(max(N, 1.0))
+        qst = float(N * (N + 2) * np.sum(rho ** 2 / np.maximum(N - np.arange(1, K + 1), 1)))
+        p = float(stats.chi2.sf(qst, K)) if c0 > 0 else float("nan")
+        white_list.append(Whiteness(signals[s], lags_s, rho, band, qst, p,
+                                    float(np.mean(np.abs(rho) > band)), bool(p > alpha)))
+
+    xlags = np.arange(-K, K + 1)
+    z_bonf = float(stats.norm.ppf(1 - alpha / (2 * xlags.size)))
+    xc_list = []
+    for s in range(S):
+        for i in range(I):
+            N = n_xtest[s, i]
+            den = math.sqrt(uu_sum[s, i] * rr_sum[s, i])
+            band = 1.96 / math.sqrt(max(N, 1.0))
+            if den == 0.0:
+                nan = float("nan")
+                xc_list.append(CrossCorrelation(signals[s], inputs[i], xlags / t_rate,
+                                                np.full(xlags.size, nan), band, nan, nan, nan,
+                                                nan, False))
+                continue
+            xc = xc_sum[s, i] / den
+            rho_u = uacf_sum[s, i, 1:] / uacf_sum[s, i, 0]
+            vband = z_bonf * math.sqrt(_inflation(rho_u, rho_r[s]) / N)
+            j = _pick_peak(xc, xlags)
+            xc_list.append(CrossCorrelation(
+                signals[s], inputs[i], xlags / t_rate, xc, band, vband,
+                float(np.mean(np.abs(xc) > band)), float(xlags[j] / t_rate), float(xc[j]),
+                bool(abs(xc[j]) > vband)))
+
+    pooled = tuple(trend(np.concatenate(pooled_y[s]), np.concatenate(pooled_t[s]))
+                   if pooled_y[s] else trend(np.empty(0), np.empty(0)) for s in range(S))
+    return WhereReport(signals, inputs, rate, t_rate, gaps, regimes, band_gap, tuple(coh_list),
+                       tuple(white_list), tuple(xc_list), pooled, tuple(run_gaps), alpha)
