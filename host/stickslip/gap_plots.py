@@ -4,25 +4,40 @@ matplotlib Agg, the style of :mod:`stickslip.analysis_plots`)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable, Sequence, TypeVar
 
 import numpy as np
 
 from .analysis_plots import _plt, _save
-from .gap_where import WhereReport
+from .gap_where import WhereReport, _run_label
 
 __all__ = ["gap_map"]
+
+T = TypeVar("T")
+
+
+def _strongest(items: Sequence[T], n_in: int, score: Callable[[T], float]) -> list[T]:
+    """Per signal (signal-major tuples of n_in inputs) the input with the highest
+    finite score: all S x I curves in one panel would be unreadable."""
+    out = []
+    for i in range(0, len(items), max(n_in, 1)):
+        group = [x for x in items[i:i + n_in] if np.isfinite(score(x))]
+        if group:
+            out.append(max(group, key=score))
+    return out
 
 
 def gap_map(report: WhereReport, path: Path, *, title: str = "sim-to-real gap map") -> Path:
     """Six panels: residual share by signal x regime (numbers in the cells),
     band energy per signal, window RMS over time per run of the main signal,
-    residual autocorrelation with its 95 % band, and the main signal's
-    cross-correlation and coherence with each input with their bands."""
+    residual autocorrelation with its 95 % band, and per signal the
+    cross-correlation and the coherence with its strongest input, with their
+    bands."""
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(16, 9))
     rg, bg = report.regimes, report.bands
     sig = list(report.signals)
-    top = int(np.argmax([g.energy_share for g in report.gaps]))
+    top = int(np.argmax([g.energy_share for g in report.gaps]))  # the window panel's signal
     n_in = len(report.inputs)
 
     ax = axes[0, 0]
@@ -54,9 +69,7 @@ def gap_map(report: WhereReport, path: Path, *, title: str = "sim-to-real gap ma
 
     ax = axes[0, 2]
     for r in report.runs:
-        sp = ", ".join(f"{k} {v:g}" for k, v in r.setpoint.items())
-        ax.plot(r.window_t_s, r.window_rms[top], ".-", ms=3, lw=1,
-                label=r.name + (f" ({sp})" if sp else ""))
+        ax.plot(r.window_t_s, r.window_rms[top], ".-", ms=3, lw=1, label=_run_label(r))
     tr = report.trends[top]
     ax.set_xlabel("time in run [s]")
     ax.set_ylabel(f"residual RMS of {sig[top]}")
@@ -79,35 +92,33 @@ def gap_map(report: WhereReport, path: Path, *, title: str = "sim-to-real gap ma
     ax.grid(alpha=0.3)
 
     ax = axes[1, 1]
-    for k, xc in enumerate(report.xcorr[top * n_in:(top + 1) * n_in]):
-        if not np.isfinite(xc.peak_value):
-            continue
-        ax.plot(1e3 * xc.lags_s, xc.xcorr, lw=1, color=f"C{k}", label=f"{xc.input}: {xc.verdict}")
+    strongest = _strongest(report.xcorr, n_in, lambda x: abs(x.peak_value) / x.verdict_band)
+    for k, xc in enumerate(strongest):
+        ax.plot(1e3 * xc.lags_s, xc.xcorr, lw=1, color=f"C{k}",
+                label=f"{xc.signal} x {xc.input}: {xc.verdict}")
         ax.axhline(xc.verdict_band, color=f"C{k}", ls="--", lw=0.8)
         ax.axhline(-xc.verdict_band, color=f"C{k}", ls="--", lw=0.8)
     if n_in:
-        b = report.xcorr[top * n_in].band
+        b = report.xcorr[0].band
         ax.axhspan(-b, b, color="k", alpha=0.12, lw=0, label="95 % band; dashed: verdict band")
     ax.axhline(0, color="k", lw=0.6)
     ax.set_xlabel("lag [ms] (positive: residual follows the input)")
     ax.set_ylabel("cross-correlation")
-    ax.set_title(f"input x residual of {sig[top]}", fontsize=10)
+    ax.set_title("input x residual, per signal its strongest input", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
 
     ax = axes[1, 2]
     f_max = float(bg.bands_hz[-1, 1])
-    for k, c in enumerate(report.coherence[top * n_in:(top + 1) * n_in]):
-        if not np.isfinite(c.peak):
-            continue
+    for k, c in enumerate(_strongest(report.coherence, n_in, lambda c: c.peak / c.threshold)):
         sel = (c.f_hz > 0) & (c.f_hz <= f_max)
         ax.semilogx(c.f_hz[sel], c.coherence[sel], lw=1, color=f"C{k}",
-                    label=f"{c.input}: peak {c.peak:.2f} at {c.peak_hz:.3g} Hz")
+                    label=f"{c.signal} x {c.input}: peak {c.peak:.2f} at {c.peak_hz:.3g} Hz")
         ax.axhline(c.threshold, color=f"C{k}", ls="--", lw=0.8)
     ax.set_ylim(0, 1)
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("coherence input -> residual")
-    ax.set_title(f"coherence with the inputs, {sig[top]} (dashed: significance)", fontsize=10)
+    ax.set_title("coherence, per signal its strongest input (dashed: significance)", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     fig.suptitle(title, fontsize=12)

@@ -358,10 +358,8 @@ class WhereReport:
         if len(self.runs) > 1:
             j = order[0]
             ranked = sorted(self.runs, key=lambda r: -r.nrmse[j])
-            label = lambda r: r.name + (f" ({', '.join(f'{k} {v:g}' for k, v in r.setpoint.items())})"
-                                        if r.setpoint else "")
-            lines.append(f"largest gap in {self.signals[j]} at run {label(ranked[0])}: NRMSE "
-                         f"{ranked[0].nrmse[j]:.2f}; smallest at {label(ranked[-1])}: "
+            lines.append(f"largest gap in {self.signals[j]} at run {_run_label(ranked[0])}: NRMSE "
+                         f"{ranked[0].nrmse[j]:.2f}; smallest at {_run_label(ranked[-1])}: "
                          f"{ranked[-1].nrmse[j]:.2f}")
         return lines
 
@@ -401,6 +399,11 @@ class WhereReport:
     def as_dict(self) -> dict[str, Any]:
         """JSON-safe nested dict (arrays as lists, nan / inf as None)."""
         return _jsonable(self)
+
+
+def _run_label(run: RunGap) -> str:
+    sp = ", ".join(f"{k} {v:g}" for k, v in run.setpoint.items())
+    return run.name + (f" ({sp})" if sp else "")
 
 
 def _jsonable(x: Any) -> Any:

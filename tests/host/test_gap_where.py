@@ -165,8 +165,8 @@ def test_once_per_rev_amplitude(base):
     rng = np.random.default_rng(5)
     amp = 0.1
     for _ in range(5):
-        opr = once_per_rev_amplitude(amp * np.cos(theta + 0.4) + 0.15 * rng.standard_normal(theta.size),
-                                     theta)
+        noise = 0.15 * rng.standard_normal(theta.size)
+        opr = once_per_rev_amplitude(amp * np.cos(theta + 0.4) + noise, theta)
         assert opr.amplitude == pytest.approx(amp, rel=0.05)
         assert opr.p_value < 1e-3
         assert opr.phase_rad == pytest.approx(0.4, abs=0.1)
