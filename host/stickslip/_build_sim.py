@@ -48,6 +48,17 @@ void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
                     uint8_t *stuck, ss_real *t_fric, int32_t *turns, uint32_t *steps);
 int32_t ss_host_run_inputs(ss_model *m, uint32_t n, uint32_t every, const double *u,
                            const double *normal, double *w, uint8_t *stuck);
+typedef struct {
+    double pos_amp, pos_phase; /* normal x (1 + pos_amp cos(theta_last - pos_phase)) */
+    double pos_add;            /* + pos_add cos(theta_last - pos_phase), N */
+    double dir_asym;           /* normal x (1 + dir_asym sign(w_last)) */
+    double drift_rate;         /* normal x (1 + drift_rate t), t: s since the run's start */
+    double mem_tau;            /* friction memory: mu follows its sliding curve of a
+                                  lagged slip speed (time constant, s; 0: off) */
+} ss_host_fric_mod;
+int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const double *u,
+                             const double *normal, const ss_host_fric_mod *fx, double dt_sample,
+                             double *w, uint8_t *stuck, double *theta, double *twist);
 """
 
 HOST_HELPER_SRC = """
@@ -82,6 +93,56 @@ int32_t ss_host_run_inputs(ss_model *m, uint32_t n, uint32_t every, const double
         for (j = 0; j < m->n; j++)
             w[(size_t)k * m->n + j] = (double)m->x[m->n + j];
         stuck[k] = m->stuck;
+    }
+    return -1;
+}
+
+typedef struct {
+    double pos_amp, pos_phase; /* normal x (1 + pos_amp cos(theta_last - pos_phase)) */
+    double pos_add;            /* + pos_add cos(theta_last - pos_phase), N */
+    double dir_asym;           /* normal x (1 + dir_asym sign(w_last)) */
+    double drift_rate;         /* normal x (1 + drift_rate t), t: s since the run's start */
+    double mem_tau;            /* friction memory: mu follows its sliding curve of a
+                                  lagged slip speed (time constant, s; 0: off) */
+} ss_host_fric_mod;
+
+/* As ss_host_run_inputs, with the normal force of each sample scaled by
+ * state-dependent factors computed from the state at the sample's start:
+ * a host-side way to try friction effects the chain does not have (the
+ * diagnosis' candidates), at the sample rate. Also returns the last
+ * inertia's unwrapped angle and every spring's twist (twist: n x m->n). */
+int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const double *u,
+                             const double *normal, const ss_host_fric_mod *fx, double dt_sample,
+                             double *w, uint8_t *stuck, double *theta, double *twist)
+{
+    uint32_t k, j, last = m->n - 1u;
+    double w_mem = fabs((double)m->x[m->n + last]);
+    double a_mem = fx->mem_tau > 0.0 ? exp(-dt_sample / fx->mem_tau) : 0.0;
+    for (k = 0; k < n; k++) {
+        double wl = (double)m->x[m->n + last];
+        double th = (double)m->x[2u * m->n + 3u] + 6.283185307179586 * (double)m->turns;
+        double c = cos(th - fx->pos_phase);
+        double f = 1.0 + fx->pos_amp * c + fx->drift_rate * (double)k * dt_sample;
+        double nk;
+        if (wl > 0.0) f += fx->dir_asym;
+        else if (wl < 0.0) f -= fx->dir_asym;
+        w_mem = a_mem * w_mem + (1.0 - a_mem) * fabs(wl);
+        if (fx->mem_tau > 0.0 && !m->stuck) {
+            double now = (double)ss_fric_curve(&m->fric, (ss_real)fabs(wl));
+            if (now > 0.0) f *= (double)ss_fric_curve(&m->fric, (ss_real)w_mem) / now;
+        }
+        nk = (normal[k] + (normal[k] > 0.0 ? fx->pos_add * c : 0.0)) * (f > 0.0 ? f : 0.0);
+        if (nk < 0.0) nk = 0.0;
+        if (nk > (double)m->normal_max) nk = (double)m->normal_max;
+        if (ss_model_set_input(m, (ss_real)u[k], (ss_real)nk, 0) != 0)
+            return (int32_t)k;
+        ss_model_run(m, every);
+        for (j = 0; j < m->n; j++) {
+            w[(size_t)k * m->n + j] = (double)m->x[m->n + j];
+            twist[(size_t)k * m->n + j] = (double)m->x[j];
+        }
+        stuck[k] = m->stuck;
+        theta[k] = (double)m->x[2u * m->n + 3u] + 6.283185307179586 * (double)m->turns;
     }
     return -1;
 }

@@ -30,6 +30,10 @@ def _err(msg: str) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
+    fx = getattr(args, "sim_effects", None)
+    if fx is not None and (not getattr(args, "sim", False) or not fx.is_file()):
+        _err(f"--sim-effects {fx}: allowed an existing effects file, with --sim")
+        return EXIT_USAGE
     try:
         if args.command == "flash":
             return flash(args)
@@ -84,7 +88,9 @@ def board_port(args: argparse.Namespace, elf: Path | None = None,
         return
     from .simboard import SimBoard
 
-    with SimBoard(elf, options=list(options)) as sb:
+    fx = getattr(args, "sim_effects", None)
+    opts = list(options) + (["--effects", str(fx)] if fx is not None and "--rig" in options else [])
+    with SimBoard(elf, options=opts) as sb:
         assert sb.port is not None
         yield sb.port
 

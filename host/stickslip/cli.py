@@ -9,7 +9,8 @@
 * ``stickslip sweep``     runs a set-point sweep on a board or on the host; ``sweep-plot``
   draws its bifurcation diagrams, severity curves and maps;
 * ``stickslip analyze``   analyses one run; ``convergence`` the N-DOF string's frequencies;
-* ``stickslip estimate``  fits rig-model parameters to recordings.
+* ``stickslip estimate``  fits rig-model parameters to recordings;
+* ``stickslip diagnose``  the sim-to-real gap: where, which unmodelled effect, how much.
 
 Exit codes: 0 done, 1 the board, the link or a tool failed, 2 bad arguments,
 parameters or experiment file (nothing was run), 130 interrupted (Ctrl-C).
@@ -76,6 +77,9 @@ def _parser() -> argparse.ArgumentParser:
     from . import sweep_plot
 
     sweep_plot.add_parser(sub)
+    from . import gap_cli
+
+    gap_cli.add_parser(sub)
     return ap
 
 
@@ -164,6 +168,10 @@ def main(argv: list[str] | None = None) -> int:
         from . import sweep_cli
 
         return sweep_cli.run_command(args)
+    if args.command == "diagnose":
+        from . import gap_cli
+
+        return gap_cli.command(args)
     if args.command == "sweep-plot":
         from . import sweep_plot
 
@@ -228,6 +236,8 @@ def _add_board_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--port", help="serial port of the board, e.g. /dev/ttyACM0")
     g.add_argument("--sim", action="store_true",
                    help="start the simulated board (out/bin/simboard running out/firmware/rig.elf)")
+    p.add_argument("--sim-effects", type=Path, default=None, metavar="INI",
+                   help="--sim: the virtual rig's real-world effects (hil/plant/README.md)")
     p.add_argument("--timeout", type=float, default=0.5, help="reply timeout, s (default 0.5)")
 
 

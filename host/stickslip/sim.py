@@ -346,6 +346,45 @@ class Model:
                 raise
         return w, stuck.astype(bool)
 
+    def run_modified(self, u: np.ndarray, normal: np.ndarray, every: int,
+                     sample_dt: float, *, pos_amp: float = 0.0, pos_phase: float = 0.0,
+                     pos_add: float = 0.0, dir_asym: float = 0.0, drift_rate: float = 0.0,
+                     mem_tau: float = 0.0) -> dict[str, np.ndarray]:
+        """As :meth:`run_inputs`, with each sample's normal force scaled from the
+        state at its start (ss_host_run_modified): plus pos_add cos(theta -
+        pos_phase) N of the last inertia's angle, times 1 + pos_amp cos(theta -
+        pos_phase), 1 +- dir_asym by its direction, 1 + drift_rate t (t in s,
+        sample_dt per sample), and, with mem_tau > 0, the sliding curve's ratio at
+        a lagged slip speed to the present one (friction with memory). Friction
+        effects the chain does not have, tried at the sample rate (the
+        diagnosis' candidates).
+
+        Returns w (K, n) rad/s, stuck (K,), theta (K,) rad, twist (K, n) rad."""
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        normal = np.ascontiguousarray(np.broadcast_to(normal, u.shape), dtype=np.float64)
+        ffi, lib = self._b.ffi, self._b.lib
+        fx = ffi.new("ss_host_fric_mod *", {"pos_amp": pos_amp, "pos_phase": pos_phase,
+                                             "pos_add": pos_add, "dir_asym": dir_asym,
+                                             "drift_rate": drift_rate, "mem_tau": mem_tau})
+        k = u.size
+        w = np.zeros((k, self.n))
+        twist = np.zeros((k, self.n))
+        theta = np.zeros(k)
+        stuck = np.zeros(k, dtype=np.uint8)
+        bad = lib.ss_host_run_modified(self._m, k, int(every), ffi.cast("double *", u.ctypes.data),
+                                       ffi.cast("double *", normal.ctypes.data), fx,
+                                       float(sample_dt), ffi.cast("double *", w.ctypes.data),
+                                       ffi.cast("uint8_t *", stuck.ctypes.data),
+                                       ffi.cast("double *", theta.ctypes.data),
+                                       ffi.cast("double *", twist.ctypes.data))
+        if bad >= 0:
+            try:
+                self.set_input(float(u[bad]), float(min(normal[bad], self.chain.normal_max)))
+            except ParameterError as e:
+                e.add_note(f"at sample {bad} of run_modified")
+                raise
+        return {"w": w, "stuck": stuck.astype(bool), "theta": theta, "twist": twist}
+
     def run(self, n_steps: int, record_every: int = 1) -> dict[str, np.ndarray]:
         """Advance n_steps, recording after every ``record_every``-th step.
 

@@ -130,6 +130,13 @@ class VirtualRig:
         return float(c.servo_us_released + pos_mm / c.pad_travel_mm
                      * (c.servo_us_full - c.servo_us_released))
 
+    def force_for(self, servo_us: np.ndarray) -> np.ndarray:
+        """The force a pulse asks for (the ideal map of :meth:`servo_us_for`), N."""
+        c = self.cfg
+        pos = ((np.asarray(servo_us, float) - c.servo_us_released)
+               / (c.servo_us_full - c.servo_us_released) * c.pad_travel_mm)
+        return np.clip(pos - c.pad_contact_mm, 0.0, c.pad_travel_mm - c.pad_contact_mm) * c.pad_k
+
     def max_force_n(self) -> float:
         c = self.cfg
         return float((c.pad_travel_mm - c.pad_contact_mm) * c.pad_k)

@@ -1,0 +1,119 @@
+"""``stickslip diagnose``: the sim-to-real gap diagnosis of rig recordings, or
+its blind validation on the virtual rig.
+
+* ``diagnose RECORDING... [--holdout NAME...] [--exclude EFFECT...]``: where the
+  rig model and the recordings disagree, which candidate effect explains it,
+  how much it shrinks on held-out recordings; report.md with figures.
+* ``diagnose --blind [--cases N]``: withheld-effect cases from the virtual rig,
+  diagnosed without being told; top-1 accuracy, false attribution, shrink.
+
+Exit codes: 0 done, 1 an output could not be written, 2 bad arguments or input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import gap as G
+from . import gap_blind as B
+from . import gap_report
+from . import gap_rig as GR
+from . import recorder
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+
+
+def _err(msg: str) -> None:
+    print(f"stickslip: diagnose: {msg}", file=sys.stderr)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("diagnose", help="sim-to-real gap: where, which effect, how much",
+                       description="Diagnose the gap between the rig model and recordings of "
+                                   "`stickslip run`: localise the residuals (signal, regime, "
+                                   "band, time, set-point), fit each candidate effect on the "
+                                   "training recordings and score it on the held-out ones, "
+                                   "and say what explains the gap, or that nothing does. "
+                                   "With --blind: the validation on withheld-effect cases of "
+                                   "the virtual rig.")
+    p.add_argument("recordings", nargs="*", type=Path, metavar="RECORDING",
+                   help="recording directories (at least two)")
+    p.add_argument("--holdout", nargs="*", default=None, metavar="NAME",
+                   help="recordings (directory names) held out (default: every third)")
+    names = [e.name for e in GR.library()]
+    p.add_argument("--exclude", nargs="*", default=[], metavar="EFFECT", choices=names,
+                   help="candidates left out of the library")
+    p.add_argument("--blind", action="store_true", help="run the blind validation instead")
+    p.add_argument("--cases", type=int, default=None,
+                   help="--blind: effect rounds x 8 + 8 (default: the standard 32 cases)")
+    p.add_argument("--jobs", type=int, default=None, help="--blind: processes (default all)")
+    p.add_argument("--validation", type=Path, default=None,
+                   help="a blind-validation score (validation.json) to quote in the report")
+    p.add_argument("--out", type=Path, default=Path("out/diagnosis"),
+                   help="output directory (default out/diagnosis)")
+
+
+def command(args: argparse.Namespace) -> int:
+    if args.blind:
+        if args.recordings:
+            _err("--blind takes no recordings")
+            return EXIT_USAGE
+        rounds = 3 if args.cases is None else max(1, (args.cases - 8) // len(B.EFFECTS))
+        specs = B.standard_cases(rounds)
+        res = B.run_all(specs, args.jobs)
+        sc = B.score(res)
+        for r in res:
+            print(f"{'ok  ' if r.correct else 'MISS'} {r.kind:7} {str(r.effect):13} -> "
+                  f"{r.verdict}: {', '.join(r.explanation) or '-'}")
+        print(f"top-1 accuracy {100 * sc['top1_accuracy']:.0f} %, false attribution "
+              f"{100 * sc['false_attribution_rate']:.0f} %, median shrink "
+              f"{100 * sc['median_shrink']:.0f} % over {sc['cases']} cases")
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "validation.json").write_text(json.dumps(
+                {"score": sc, "cases": [r.__dict__ for r in res]}, indent=1, default=str) + "\n")
+        except OSError as e:
+            _err(f"cannot write {args.out}: {e}")
+            return EXIT_FAIL
+        return EXIT_OK
+    if len(args.recordings) < 2:
+        _err("at least two recordings are needed (one to fit, one to check)")
+        return EXIT_USAGE
+    runs = []
+    for p in args.recordings:
+        try:
+            runs.append(GR.run_from_recording(p.name, recorder.load(p)))
+        except (OSError, ValueError, KeyError) as e:
+            _err(f"recording {p}: cannot read it ({e})")
+            return EXIT_USAGE
+    lib = [e for e in GR.library() if e.name not in set(args.exclude)]
+    blind = None
+    if args.validation is not None:
+        try:
+            blind = json.loads(args.validation.read_text())["score"]
+        except (OSError, ValueError, KeyError) as e:
+            _err(f"--validation {args.validation}: not a validation.json ({e})")
+            return EXIT_USAGE
+    try:
+        d = G.diagnose(GR.RigGapModel(), runs, lib, holdout=args.holdout,
+                       signatures=GR.signatures, progress=lambda s: print(f"  fitting {s}",
+                                                                          file=sys.stderr))
+    except ValueError as e:
+        _err(str(e))
+        return EXIT_USAGE
+    print(d.summary())
+    for m in d.messages:
+        print(f"  {m}")
+    try:
+        path = gap_report.write(d, GR.RigGapModel(), runs, lib, args.out, blind=blind)
+    except OSError as e:
+        _err(f"cannot write {args.out}: {e}")
+        return EXIT_FAIL
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+__all__ = ["add_parser", "command"]

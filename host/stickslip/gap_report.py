@@ -1,0 +1,182 @@
+"""The diagnosis report: where (the gap map of the base model on held-out
+runs), which (the ranking with its evidence), how much (the gap before and
+after, per output and for the stick-slip metrics, on held-out runs), the
+residual tests before and after, and the blind-validation score when given.
+Markdown with PNG figures, plus diagnosis.json."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import gap as G
+from . import gap_plots, gap_where, metrics
+
+
+def _where_runs(model: G.GapModel, values: dict[str, float], runs: Sequence[G.GapRun]
+                ) -> list[gap_where.GapRun]:
+    return [gap_where.GapRun(r.name, r.rate_hz, r.outputs, model.simulate(values, r), r.inputs,
+                             r.setpoint) for r in runs]
+
+
+def _stick_metrics(w: np.ndarray, rate_hz: float) -> dict[str, float]:
+    ok = np.isfinite(w)
+    w = w[ok]
+    return {"severity": metrics.severity(w), "stick_fraction": metrics.stick_fraction(w, 0.05)}
+
+
+def how_much(model: G.GapModel, base_values: dict[str, float], best: G.GapModel | None,
+             best_values: dict[str, float] | None, runs: Sequence[G.GapRun],
+             bit: str = "w_rotor1") -> dict[str, Any]:
+    """Per held-out run and output: NRMSE before and after; the stick-slip
+    metrics of the bit speed: measured, base, best."""
+    out: dict[str, Any] = {}
+    for r in runs:
+        sb = model.simulate(base_values, r)
+        sa = best.simulate(best_values, r) if best is not None else None
+        row: dict[str, Any] = {}
+        for o in model.outputs:
+            y = r.outputs[o]
+            ok = np.isfinite(y) & np.isfinite(sb[o])
+            den = float(np.std(y[ok])) or 1.0
+            row[o] = {"before": float(np.sqrt(np.mean((y[ok] - sb[o][ok]) ** 2)) / den)}
+            if sa is not None:
+                ok2 = ok & np.isfinite(sa[o])
+                row[o]["after"] = float(np.sqrt(np.mean((y[ok2] - sa[o][ok2]) ** 2)) / den)
+        if bit in r.outputs:
+            m = {"measured": _stick_metrics(r.outputs[bit], r.rate_hz),
+                 "base": _stick_metrics(sb[bit], r.rate_hz)}
+            if sa is not None:
+                m["best"] = _stick_metrics(sa[bit], r.rate_hz)
+            row["stick_slip"] = m
+        out[r.name] = row
+    return out
+
+
+def _overlay(model: G.GapModel, base_values: dict[str, float], best: G.GapModel | None,
+             best_values: dict[str, float] | None, run: G.GapRun, path: Path) -> None:
+    plt = gap_plots._plt()
+    outs = list(model.outputs)
+    fig, axes = plt.subplots(len(outs), 1, figsize=(11, 2.6 * len(outs)), sharex=True,
+                             squeeze=False)
+    t = np.arange(run.n) / run.rate_hz
+    sb = model.simulate(base_values, run)
+    sa = best.simulate(best_values, run) if best is not None else None
+    for ax, o in zip(axes[:, 0], outs):
+        ax.plot(t, run.outputs[o], lw=0.8, color="k", label="measured")
+        ax.plot(t, sb[o], lw=0.8, color="C0", label="base model")
+        if sa is not None:
+            ax.plot(t, sa[o], lw=0.8, ls="--", color="C3", label=f"with {best.name.split(' + ', 1)[-1]}")
+        ax.set_ylabel(o)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8, loc="upper right")
+    axes[0, 0].set_title(f"held-out run {run.name}: measured against the models")
+    axes[-1, 0].set_xlabel("time [s]")
+    gap_plots._save(fig, path)
+
+
+def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
+          candidates: Sequence[Any], out: Path, *, blind: dict[str, Any] | None = None,
+          title: str = "sim-to-real gap diagnosis") -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    hold = [r for r in runs if r.name in set(d.holdout)]
+    where = gap_where.localize(_where_runs(base, d.base.values, hold))
+    gap_plots.gap_map(where, out / "gap_map.png", title="gap map: base model, held-out runs")
+    best_model = best_values = None
+    where_after = None
+    if d.verdict == "explained":
+        by = {c.name: c for c in candidates}
+        ext = base
+        for name in d.explanation:
+            ext = by[name].extend(ext)
+        best_model = ext
+        chosen = next(c for c in d.candidates + d.pairs if c.name == " + ".join(d.explanation))
+        best_values = chosen.fit.values
+        where_after = gap_where.localize(_where_runs(ext, best_values, hold))
+        gap_plots.gap_map(where_after, out / "gap_map_after.png",
+                          title=f"gap map with {chosen.name}, held-out runs")
+    _overlay(base, d.base.values, best_model, best_values, hold[0], out / "overlay.png")
+    hm = how_much(base, d.base.values, best_model, best_values, hold)
+
+    L = [f"# {title}", "", f"**{d.summary()}**", ""]
+    L += [f"- training runs: {', '.join(d.train)}; held out: {', '.join(d.holdout)}",
+          f"- base model: {d.base.model_name}; fitted {', '.join(f'{k} = {v:.4g}' for k, v in d.base.values.items() if k in {p.name for p in base.params()})}",
+          f"- held-out gap (mean normalised RMS residual over the outputs): base "
+          f"{d.base_gap_holdout:.4f}, noise floor {d.noise_floor:.4f}"]
+    L += [f"- {m}" for m in d.messages]
+    L += ["", "## Where", ""] + [f"- {s}" for s in where.summary()] + ["", "![gap map](gap_map.png)", ""]
+    L += ["## Which", "",
+          "Each candidate is fitted on the training runs (its parameters and a bounded re-fit "
+          "of the base's), then scored on the held-out runs; shrink = 1 - held-out gap / base "
+          "held-out gap, with a bootstrap 95 % interval over held-out runs; dBIC on the "
+          "training runs (negative favours the candidate).", "",
+          "| rank | effect | held-out shrink | 95 % CI | dBIC | P(best) | significant | fitted |",
+          "|---|---|---|---|---|---|---|---|"]
+    for i, c in enumerate(d.candidates + d.pairs, 1):
+        vals = ", ".join(f"{k.split('.')[-1]} {v:.3g}" for k, v in c.effect_values.items())
+        L.append(f"| {i} | {c.name} | {100 * c.shrink:.1f} % | {100 * c.shrink_ci[0]:.1f} .. "
+                 f"{100 * c.shrink_ci[1]:.1f} % | {c.delta_bic:.0f} | {c.p_best:.2f} | "
+                 f"{'yes' if c.significant else 'no'} | {vals} |")
+    ev = [c for c in d.candidates if c.evidence]
+    if ev:
+        L += ["", "Signatures in the base model's held-out residual:", ""]
+        for c in ev:
+            L.append(f"- {c.name}: " + "; ".join(f"{run}: {json.dumps(e, default=float)}"
+                                                  for run, e in c.evidence.items()))
+    L += ["", "## How much", "", "| held-out run | output | NRMSE before | after |",
+          "|---|---|---|---|"]
+    for run, row in hm.items():
+        for o in base.outputs:
+            a = row[o].get("after")
+            L.append(f"| {run} | {o} | {row[o]['before']:.4f} | "
+                     f"{'' if a is None else f'{a:.4f}'} |")
+    L += ["", "| held-out run | bit severity: measured | base | best | stick fraction: measured | base | best |",
+          "|---|---|---|---|---|---|---|"]
+    for run, row in hm.items():
+        s = row.get("stick_slip")
+        if not s:
+            continue
+        b = s.get("best", {})
+        L.append(f"| {run} | {s['measured']['severity']:.3f} | {s['base']['severity']:.3f} | "
+                 f"{b.get('severity', math.nan):.3f} | {s['measured']['stick_fraction']:.3f} | "
+                 f"{s['base']['stick_fraction']:.3f} | {b.get('stick_fraction', math.nan):.3f} |")
+    L += ["", "Residual whiteness (Ljung-Box on the held-out residuals):", ""]
+    for name, rep in (("before", where), ("after", where_after)):
+        if rep is None:
+            continue
+        L.append(f"- {name}: " + "; ".join(
+            f"{w.signal} {w.verdict} (p {w.p_value:.2g}, {100 * w.fraction_outside:.0f} % of "
+            f"lags outside)" for w in rep.whiteness))
+    L += ["", "![overlay](overlay.png)"]
+    if where_after is not None:
+        L += ["", "![gap map after](gap_map_after.png)"]
+    if blind:
+        L += ["", "## Validation (blind cases on the virtual rig)", "",
+              f"- {blind['cases']} cases ({blind['effect_cases']} with an effect, "
+              f"{blind['none_cases']} without, {blind['outside_cases']} outside the library)",
+              f"- top-1 accuracy {100 * blind['top1_accuracy']:.0f} %, false attribution "
+              f"{100 * blind['false_attribution_rate']:.0f} %, median shrink "
+              f"{100 * blind['median_shrink']:.0f} %"]
+    (out / "report.md").write_text("\n".join(L) + "\n")
+    doc = {"verdict": d.verdict, "explanation": d.explanation, "summary": d.summary(),
+           "base_gap_holdout": d.base_gap_holdout, "noise_floor": d.noise_floor,
+           "ranking": d.ranking(), "where": where.as_dict(), "how_much": hm,
+           "train": d.train, "holdout": d.holdout, "messages": d.messages, "blind": blind}
+    (out / "diagnosis.json").write_text(json.dumps(doc, indent=1, default=_json) + "\n")
+    return out / "report.md"
+
+
+def _json(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        v = o.item()
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+__all__ = ["how_much", "write"]

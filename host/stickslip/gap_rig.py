@@ -1,0 +1,267 @@
+"""The rig as a :mod:`stickslip.gap` model, and the candidate library.
+
+Base model: sim_c's rig (DC motor with electrics, three inertias, Stribeck pad
+with the stick switch) driven by the applied duty and the commanded pad
+force; outputs as the rig measures them: motor and rotor-1 speeds over a short
+window of the encoder angles, and the force sensor's reading.
+
+Candidates are written here, on the host, as simple forms a modeller would
+try first; they are deliberately not the virtual rig's effect models
+(hil/plant/effects.c), so the blind validation is not circular: e.g. the
+plant's LuGre bristles against a friction-memory lag of the sliding curve
+here, its heated pad against a linear drift in time, its servo with slew
+limit and linkage against a first-order lag with a gain.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import estimate as E
+from .gap import GapRun, Param, SimulationRefused
+from .sim import Model, ParameterError, RigParams, SimSettings
+
+OUTPUTS = ("w_motor", "w_rotor1", "force")
+WINDOW = 10          # samples of the encoder speed window
+H = 1e-4             # model step, s
+#: Base parameters re-fitted by default: the motor constant, the bit-side
+#: inertia and the pad's friction levels (static and kinetic).
+BASE_FIT = ("motor_Ke", "J_rotor1", "fric.mu_s", "fric.mu_c")
+
+
+def _delay(x: np.ndarray, samples: float) -> np.ndarray:
+    """x delayed by a (fractional) number of samples, the first value held."""
+    if samples <= 0:
+        return x
+    t = np.arange(len(x)) - samples
+    return np.interp(t, np.arange(len(x)), x, left=x[0])
+
+
+def _lag(x: np.ndarray, tau_s: float, rate_hz: float) -> np.ndarray:
+    """First-order lag (exact for a zero-order-hold input), from x[0]."""
+    if tau_s <= 0:
+        return x
+    a = math.exp(-1.0 / (rate_hz * tau_s))
+    from scipy.signal import lfilter
+
+    y, _ = lfilter([1 - a], [1, -a], x, zi=[a * x[0]])
+    return y
+
+
+@dataclass
+class RigGapModel:
+    """The rig model with the parameters in ``fit`` free (bounds: factors of the
+    nominal), plus effect parameters (``extra``), at the nominal ``rig``."""
+
+    rig: RigParams = field(default_factory=RigParams)
+    fit: Sequence[str] = BASE_FIT
+    bound_factor: float = 1.5
+    extra: list[Param] = field(default_factory=list)
+    name: str = "rig"
+    outputs: Sequence[str] = OUTPUTS
+
+    def params(self) -> list[Param]:
+        ps = []
+        for n in self.fit:
+            v = E.get_param(self.rig, n)
+            ps.append(Param(n, v, v / self.bound_factor, v * self.bound_factor))
+        return ps + list(self.extra)
+
+    def with_extra(self, extra: list[Param], name: str) -> "RigGapModel":
+        return RigGapModel(self.rig, self.fit, self.bound_factor, self.extra + extra,
+                           f"{self.name} + {name}", self.outputs)
+
+    def simulate(self, values: dict[str, float], run: GapRun) -> dict[str, np.ndarray]:
+        v = dict(values)
+        rig_fields = {k: x for k, x in v.items() if not k.startswith("fx.")}
+        p = E.with_params(self.rig, rig_fields)
+        fx = {k[3:]: x for k, x in v.items() if k.startswith("fx.")}
+        rate = run.rate_hz
+        duty = run.inputs["duty"]
+        if "deadband" in fx or "v_loss" in fx:
+            mag = np.maximum(np.abs(duty) - fx.get("deadband", 0.0), 0.0)
+            mag = mag * (1.0 - fx.get("v_loss", 0.0))
+            duty = np.sign(duty) * mag
+        force = run.inputs["force_cmd"]
+        force = _delay(_lag(force, fx.get("act_tau", 0.0), rate), fx.get("act_delay", 0.0) * rate)
+        force = force * fx.get("act_gain", 1.0)
+        every = round(1.0 / (rate * H))
+        try:
+            m = Model(p, SimSettings(h=H), precision="double")
+            out = m.run_modified(duty, np.clip(force, 0.0, p.normal_max), every, 1.0 / rate,
+                                 pos_amp=fx.get("pos_amp", 0.0),
+                                 pos_phase=fx.get("pos_phase", 0.0),
+                                 pos_add=fx.get("pos_add", 0.0),
+                                 dir_asym=fx.get("dir_asym", 0.0),
+                                 drift_rate=fx.get("drift_rate", 0.0),
+                                 mem_tau=fx.get("mem_tau", 0.0))
+        except ParameterError as e:
+            raise SimulationRefused(str(e)) from None
+        w = out["w"]
+        w_m = E.window_mean(w[:, 0], WINDOW)
+        if "backlash" in fx:
+            # lost motion at the motor encoder: the motor side leads or lags by half
+            # the play as the coupling torque changes sign
+            t1 = p.k_shaft1 * out["twist"][:, 1]
+            shift = 0.5 * fx["backlash"] * np.tanh(t1 / 0.005)
+            w_m = w_m + E.window_speed(shift, WINDOW, rate)
+        if "pos_add" in fx:      # the run-out's force change is real: the sensor sees it
+            force = np.where(force > 0, force + fx["pos_add"]
+                             * np.cos(out["theta"] - fx.get("pos_phase", 0.0)), 0.0)
+        meas_force = _delay(_lag(force, fx.get("sens_tau", 0.0), rate),
+                            fx.get("sens_delay", 0.0) * rate)
+        return {"w_motor": w_m, "w_rotor1": E.window_mean(w[:, -1], WINDOW),
+                "force": meas_force}
+
+
+@dataclass
+class RigEffect:
+    """A candidate: its parameters (names "fx.*" act in RigGapModel.simulate,
+    other names are RigParams fields re-fitted with it)."""
+
+    name: str
+    description: str
+    extra: list[Param]
+
+    def params(self) -> list[Param]:
+        return list(self.extra)
+
+    def extend(self, model: Any) -> Any:
+        return model.with_extra(self.extra, self.name)
+
+
+def library(rig: RigParams | None = None) -> list[RigEffect]:
+    """The candidate library (11 effects)."""
+    p = rig or RigParams()
+    f = p.fric
+    return [
+        RigEffect("motor_electrics", "armature resistance and inductance differ (back-EMF "
+                  "and current dynamics)",
+                  [Param("motor_R", p.motor_R, 0.5 * p.motor_R, 2.0 * p.motor_R, "ohm"),
+                   Param("motor_L", p.motor_L, 0.2 * p.motor_L, 5.0 * p.motor_L, "H")]),
+        RigEffect("deadband_saturation", "H-bridge dead band and supply loss",
+                  [Param("fx.deadband", 0.0, 0.0, 0.2, "duty"),
+                   Param("fx.v_loss", 0.0, 0.0, 0.3, "fraction of the supply")]),
+        RigEffect("stribeck", "the Stribeck weakening has another shape (speed scale, "
+                  "exponent)", [Param("fric.w_s", f.w_s, 0.2 * f.w_s, 5.0 * f.w_s, "rad/s"),
+                                Param("fric.delta", f.delta, 0.5, 2.0)]),
+        RigEffect("friction_hysteresis", "friction with memory: it follows the sliding "
+                  "curve of a lagged slip speed (hysteresis in the friction-speed plane)",
+                  [Param("fx.mem_tau", 0.0, 0.0, 0.2, "s")]),
+        RigEffect("direction_friction", "friction depends on the direction of slip",
+                  [Param("fx.dir_asym", 0.0, -0.3, 0.3)]),
+        RigEffect("position_friction", "friction and pad force vary once per revolution "
+                  "of rotor 1", [Param("fx.pos_amp", 0.0, 0.0, 0.5),
+                                 Param("fx.pos_add", 0.0, 0.0, 5.0, "N"),
+                                 Param("fx.pos_phase", 0.0, -math.pi, math.pi, "rad")]),
+        RigEffect("backlash", "free play in the motor coupling (lost motion at the motor "
+                  "encoder)", [Param("fx.backlash", 0.0, 0.0, 0.1, "rad")]),
+        RigEffect("actuator_lag", "the brake servo lags the command and falls short of it",
+                  [Param("fx.act_tau", 0.0, 0.0, 0.3, "s"),
+                   Param("fx.act_delay", 0.0, 0.0, 0.1, "s"),
+                   Param("fx.act_gain", 1.0, 0.5, 1.2)]),
+        RigEffect("sensor_delay", "the force sensor reads late (delay and lag)",
+                  [Param("fx.sens_delay", 0.0, 0.0, 0.1, "s"),
+                   Param("fx.sens_tau", 0.0, 0.0, 0.1, "s")]),
+        RigEffect("friction_drift", "friction drifts over time",
+                  [Param("fx.drift_rate", 0.0, -0.05, 0.05, "1/s")]),
+        RigEffect("bearing_coulomb", "bearing Coulomb losses differ",
+                  [Param("tc_motor", p.tc_motor, 0.0, 20.0 * p.tc_motor, "N m"),
+                   Param("tc_rotor1", p.tc_rotor1, 0.0, 50.0 * p.tc_rotor1, "N m")]),
+    ]
+
+
+def run_from_virtual(name: str, run: Any, force_cmd: np.ndarray,
+                     setpoint: dict[str, float] | None = None) -> GapRun:
+    """A GapRun from a virtual-rig run: the commanded force is the model's input
+    (what the servo was told), the sensor's reading an output."""
+    reading = (np.asarray(run.force_adc, float) + 0.5) * run.force_gain
+    released = np.asarray(run.servo_us) < run.servo_contact_us
+    reading[released] = 0.0
+    # declared noise: encoder quantisation through the speed window (uniform
+    # +-q/2 at both ends), the force reading's own noise and resolution
+    q = 2 * np.pi / np.array([run.cpr_motor, run.cpr_rotor1])
+    w_sd = q / math.sqrt(6.0) * run.rate_hz / WINDOW
+    f_sd = math.hypot(E.reading_noise(reading, ~released), run.force_gain / math.sqrt(12.0))
+    return GapRun(name, float(run.rate_hz),
+                  {"duty": np.asarray(run.duty, float), "force_cmd": np.asarray(force_cmd, float)},
+                  {"w_motor": E.window_speed(run.angle("motor"), WINDOW, run.rate_hz),
+                   "w_rotor1": E.window_speed(run.angle("rotor1"), WINDOW, run.rate_hz),
+                   "force": reading},
+                  {"theta_rotor1": run.angle("rotor1")}, dict(setpoint or {}),
+                  {"w_motor": float(w_sd[0]), "w_rotor1": float(w_sd[1]), "force": f_sd})
+
+
+def run_from_recording(name: str, rec: Any) -> GapRun:
+    """A GapRun from a rig recording of ``stickslip run``: the applied duty and
+    the schedule's force set-points (its "setpoint" events) are the inputs;
+    encoder speeds and the force reading the outputs."""
+    fr = E.FitRun.from_recording(name, rec)
+    d = rec.data
+    n = len(d)
+    cmd = np.zeros(n)
+    for e in rec.events:
+        if e.get("kind") == "setpoint":
+            f = (e.get("applied") or {}).get("force_n", (e.get("requested") or {}).get("force_n"))
+            if f is not None:
+                cmd[min(int(e.get("row", 0)), n):] = float(f)
+    params = rec.header.get("params", {})
+    gain = float(params.get("FORCE_GAIN", 0.05))
+    reading = np.asarray(d["force"], float) + 0.5 * gain
+    released = np.asarray(d["servo_us"]) <= float(params.get("SERVO_MIN_US", 1000))
+    reading[released] = 0.0
+    cpr = np.array([float(params.get("CPR_MOTOR", 2048)), float(params.get("CPR_ROTOR", 2048))])
+    w_sd = 2 * np.pi / cpr / math.sqrt(6.0) * fr.rate_hz / WINDOW
+    f_sd = math.hypot(E.reading_noise(reading, ~released), gain / math.sqrt(12.0))
+    return GapRun(name, fr.rate_hz, {"duty": fr.duty, "force_cmd": cmd},
+                  {"w_motor": E.window_speed(fr.theta_motor, WINDOW, fr.rate_hz),
+                   "w_rotor1": E.window_speed(fr.theta_rotor1, WINDOW, fr.rate_hz),
+                   "force": reading},
+                  {"theta_rotor1": fr.theta_rotor1}, {},
+                  {"w_motor": float(w_sd[0]), "w_rotor1": float(w_sd[1]), "force": f_sd})
+
+
+def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Evidence in the base model's held-out residual that fits the effect's
+    mechanism (reported next to the ranking; the ranking itself is by held-out
+    shrink): a once-per-revolution component for position-dependent friction, a
+    lag between the force command and the force residual for actuator and
+    sensor dynamics, a trend over time for drift."""
+    r = residual.get("w_rotor1")
+    ok = np.isfinite(r) if r is not None else None
+    if effect == "position_friction" and r is not None:
+        th = run.signals["theta_rotor1"][ok]
+        rr = r[ok] - r[ok].mean()
+        a = 2 * np.mean(rr * np.cos(th))
+        b = 2 * np.mean(rr * np.sin(th))
+        amp = math.hypot(a, b)
+        return {"once_per_rev_amplitude_rad_s": amp,
+                "relative_to_residual_rms": amp / (float(np.std(rr)) or 1.0)}
+    if effect in ("actuator_lag", "sensor_delay"):
+        f = residual["force"]
+        c = np.diff(run.inputs["force_cmd"])
+        ok2 = np.isfinite(f[1:])
+        if not np.any(c):
+            return {"force_command_steps": 0}
+        lags = range(0, int(0.2 * run.rate_hz))
+        xc = [float(np.dot(c[ok2][: len(c) - k] if k else c[ok2], f[1:][ok2][k:]))
+              for k in lags]
+        k = int(np.argmax(np.abs(xc)))
+        return {"force_residual_peak_lag_s": k / run.rate_hz}
+    if effect == "friction_drift" and r is not None:
+        n = int(run.rate_hz)
+        rms = [float(np.sqrt(np.nanmean(r[i:i + n] ** 2))) for i in range(0, len(r) - n, n)]
+        if len(rms) >= 3:
+            from scipy.stats import spearmanr
+
+            rho = spearmanr(np.arange(len(rms)), rms)
+            return {"residual_rms_trend_rho": float(rho.statistic), "p": float(rho.pvalue)}
+    return {}
+
+
+__all__ = ["BASE_FIT", "OUTPUTS", "RigEffect", "RigGapModel", "library", "run_from_recording",
+           "run_from_virtual", "signatures"]

@@ -1,0 +1,133 @@
+"""The sim-to-real gap diagnosis (stickslip.gap with the rig instance
+stickslip.gap_rig) on withheld-effect cases of the virtual rig, a model that is
+not ours (docs/examples/thermal_gap.py), and the CLI.
+
+These are single cases with clear answers; the blind validation over the
+standard set (`stickslip diagnose --blind`) is what scores the method.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stickslip import cli
+from stickslip import gap as G
+from stickslip import gap_blind as B
+from stickslip import gap_rig as GR
+from stickslip.recorder import Recorder
+from stickslip import protocol as P
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def diagnose(case: B.Case) -> G.Diagnosis:
+    lib = [e for e in GR.library() if e.name in case.library]
+    return G.diagnose(GR.RigGapModel(), case.runs, lib, seed=case.seed,
+                      signatures=GR.signatures)
+
+
+def test_a_late_force_sensor_is_named_with_its_delay() -> None:
+    case = B.make_case(4, "effect", "sensor_delay")
+    true_delay = float(re.search(r"delay = ([0-9.]+)", case.ini).group(1))
+    d = diagnose(case)
+    assert d.verdict == "explained" and d.explanation == ["sensor_delay"], d.summary()
+    best = d.candidates[0]
+    assert best.effect_values["fx.sens_delay"] == pytest.approx(true_delay, rel=0.1)
+    assert best.shrink > 0.15 and best.shrink_ci[0] > 0.1
+    # the runner-up explains far less: the attribution is not a coin toss
+    assert d.candidates[1].shrink < 0.5 * best.shrink
+
+
+def test_a_slow_servo_is_named() -> None:
+    d = diagnose(B.make_case(3, "effect", "servo"))
+    assert d.explanation == ["actuator_lag"], d.summary()
+    assert d.candidates[0].shrink > 0.4
+
+
+def test_no_effect_gives_no_significant_gap() -> None:
+    d = diagnose(B.make_case(17, "none"))
+    assert d.verdict == "no significant gap", d.summary()
+    assert d.base_gap_holdout < G.GAP_OVER_NOISE * d.noise_floor
+    assert not any(c.significant for c in d.candidates)
+
+
+def test_an_effect_outside_the_library_is_not_attributed() -> None:
+    case = B.make_case(21, "outside", "servo")        # actuator_lag withheld
+    assert "actuator_lag" not in case.library
+    d = diagnose(case)
+    assert d.verdict == "unexplained", d.summary()
+    assert d.base_gap_holdout > 3 * d.noise_floor
+
+
+def test_a_model_that_is_not_ours() -> None:
+    spec = importlib.util.spec_from_file_location("thermal_gap",
+                                                  ROOT / "docs" / "examples" / "thermal_gap.py")
+    ex = importlib.util.module_from_spec(spec)
+    sys.modules["thermal_gap"] = ex          # dataclasses look their module up
+    spec.loader.exec_module(ex)
+    d = G.diagnose(ex.Block(), ex.make_runs(delay_s=20.0), ex.CANDIDATES)
+    assert d.explanation == ["sensor_delay"]
+    assert d.candidates[0].effect_values["delay_s"] == pytest.approx(20.0, abs=0.5)
+    # with the delay in, the re-fitted physics comes out right (the base alone absorbs
+    # part of the delay into a larger heat capacity)
+    assert d.candidates[0].fit.values["C"] == pytest.approx(500.0, rel=0.02)
+    assert d.base.values["C"] > 520.0
+    # and with an honest sensor there is nothing to explain
+    d0 = G.diagnose(ex.Block(), ex.make_runs(delay_s=0.0), ex.CANDIDATES)
+    assert d0.verdict == "no significant gap", d0.summary()
+
+
+def _record(path: Path, run, servo_cmd_force: np.ndarray, plan) -> None:
+    rows = np.zeros(run.t.size, dtype=P.TELEMETRY_DTYPE)
+    rows["step"] = np.arange(rows.size) + 1
+    rows["t_us"] = np.round(run.t * 1e6).astype(np.uint32)
+    rows["count_motor"], rows["count_rotor"] = run.count_motor, run.count_rotor1
+    rows["force"] = run.force_n
+    rows["duty"] = np.round(run.duty * 32767).astype(np.int16)
+    rows["servo_us"] = np.round(run.servo_us).astype(np.uint16)
+    with Recorder(path, P.TELEMETRY_DTYPE, units={n: "-" for n in P.TELEMETRY_DTYPE.names},
+                  rate_hz=1000.0, params={"FORCE_GAIN": 0.05, "SERVO_MIN_US": 1000}) as rec:
+        row = 0
+        for dur, duty, force in plan:
+            rec.append(rows[row:row])
+            rec.event("setpoint", requested={"duty": duty, "force_n": force},
+                      applied={"duty": duty, "force_n": force})
+            n = int(dur * 1000)
+            rec.append(rows[row:row + n])
+            row += n
+
+
+def test_diagnose_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                        ) -> None:
+    from stickslip.virtual_rig import VirtualRig
+
+    fx = "[sensor_delay]\nenabled = true\ndelay = 0.03\n"
+    g = np.random.default_rng(5)
+    paths = []
+    for i in range(4):
+        vr = VirtualRig(effects=B.NOISE.format(seed=i + 1) + fx)
+        plan = [(2.0, float(g.uniform(0.3, 0.8)), float(g.uniform(2, 12))) for _ in range(3)]
+        duty = np.concatenate([np.full(2000, u) for _, u, _ in plan])
+        servo = np.concatenate([np.full(2000, vr.servo_us_for(f)) for _, _, f in plan])
+        run = vr.run(np.round(duty * 32767) / 32767, servo)
+        paths.append(tmp_path / f"rec{i}")
+        _record(paths[-1], run, vr.force_for(servo), plan)
+    out = tmp_path / "diag"
+    assert cli.main(["diagnose", *map(str, paths), "--out", str(out)]) == 0
+    doc = json.loads((out / "diagnosis.json").read_text())
+    assert doc["verdict"] == "explained" and doc["explanation"] == ["sensor_delay"]
+    text = (out / "report.md").read_text()
+    for part in ("## Where", "## Which", "## How much", "sensor_delay", "gap_map.png"):
+        assert part in text
+    for png in ("gap_map.png", "gap_map_after.png", "overlay.png"):
+        assert (out / png).stat().st_size > 20_000
+    capsys.readouterr()
+    assert cli.main(["diagnose", str(paths[0]), "--out", str(out)]) == 2
+    assert "at least two recordings" in capsys.readouterr().err
