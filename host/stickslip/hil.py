@@ -195,9 +195,24 @@ def run_scenario(rig: Rig, exp: X.Experiment, *, n_pings: int = 50,
     in model steps (the board's clock), so a simulated board that runs faster
     than real time keeps the schedule."""
     check_scenario(exp)
+    hb = HilBoard(rig)
+    # the board's host-silence timeout counts board time, which a simulated board
+    # runs several times faster than the wall clock: a host stall of a fraction
+    # of a second would zero the inputs mid-scenario. The longest timeout for the
+    # run, the previous one restored after.
+    timeout_ms = rig.get_param("TIMEOUT_MS")
+    rig.set_param("TIMEOUT_MS", P.param("TIMEOUT_MS").hi)
+    try:
+        return _run_scenario(rig, exp, hb, n_pings, progress)
+    finally:
+        if rig.link.alive:
+            rig.set_param("TIMEOUT_MS", timeout_ms)
+
+
+def _run_scenario(rig: Rig, exp: X.Experiment, hb: HilBoard, n_pings: int,
+                  progress: Callable[[float, float], None] | None) -> HilRun:
     spec = exp.hil
     assert spec is not None
-    hb = HilBoard(rig)
     rig.set_mode("hil")
     cfg = hb.configure(spec.model, spec.step_rate_hz, spec.n_dof)
     status_before = rig.status()
