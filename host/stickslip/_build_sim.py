@@ -55,6 +55,7 @@ typedef struct {
     double drift_rate;         /* normal x (1 + drift_rate t), t: s since the run's start */
     double mem_tau;            /* friction memory: mu follows its sliding curve of a
                                   lagged slip speed (time constant, s; 0: off) */
+    double hyst;               /* normal x (1 +- hyst) while the slip speed grows / falls */
 } ss_host_fric_mod;
 int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const double *u,
                              const double *normal, const ss_host_fric_mod *fx, double dt_sample,
@@ -104,6 +105,7 @@ typedef struct {
     double drift_rate;         /* normal x (1 + drift_rate t), t: s since the run's start */
     double mem_tau;            /* friction memory: mu follows its sliding curve of a
                                   lagged slip speed (time constant, s; 0: off) */
+    double hyst;               /* normal x (1 +- hyst) while the slip speed grows / falls */
 } ss_host_fric_mod;
 
 /* As ss_host_run_inputs, with the normal force of each sample scaled by
@@ -116,7 +118,7 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
                              double *w, uint8_t *stuck, double *theta, double *twist)
 {
     uint32_t k, j, last = m->n - 1u;
-    double w_mem = fabs((double)m->x[m->n + last]);
+    double w_mem = fabs((double)m->x[m->n + last]), w_prev = (double)m->x[m->n + last];
     double a_mem = fx->mem_tau > 0.0 ? exp(-dt_sample / fx->mem_tau) : 0.0;
     for (k = 0; k < n; k++) {
         double wl = (double)m->x[m->n + last];
@@ -126,6 +128,8 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
         double nk;
         if (wl > 0.0) f += fx->dir_asym;
         else if (wl < 0.0) f -= fx->dir_asym;
+        if (!m->stuck && wl != w_prev) f += (wl - w_prev) * wl > 0.0 ? fx->hyst : -fx->hyst;
+        w_prev = wl;
         w_mem = a_mem * w_mem + (1.0 - a_mem) * fabs(wl);
         if (fx->mem_tau > 0.0 && !m->stuck) {
             double now = (double)ss_fric_curve(&m->fric, (ss_real)fabs(wl));

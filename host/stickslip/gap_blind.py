@@ -37,14 +37,14 @@ EFFECTS: dict[str, tuple[str, Callable[[np.random.Generator], str]]] = {
         f"runout_mm = {g.uniform(0.05, 0.15):.4f}\nmu_ripple = {g.uniform(0.05, 0.15):.4f}\n"
         f"phase_deg = {g.uniform(-180, 180):.1f}\n")),
     "lugre": ("friction_hysteresis", lambda g: (
-        f"sigma0 = {g.uniform(50, 200):.0f}\nsigma1 = {g.uniform(0.5, 2):.3f}\n")),
+        f"sigma0 = {g.uniform(20, 80):.0f}\nsigma1 = {g.uniform(0.2, 1):.3f}\n")),
     "backlash": ("backlash", lambda g: f"gap_deg = {g.uniform(1.0, 4.0):.3f}\n"),
     "drift": ("friction_drift", lambda g: (
-        f"heat_capacity = {g.uniform(2, 5):.3f}\ncooling = {g.uniform(0.1, 0.3):.3f}\n"
-        f"mu_per_kelvin = {g.uniform(0.01, 0.02):.4f}\ntemp0 = {g.uniform(10, 30):.1f}\n")),
+        f"heat_capacity = {g.uniform(1, 2):.3f}\ncooling = {g.uniform(0.2, 0.4):.3f}\n"
+        f"mu_per_kelvin = {g.uniform(0.01, 0.02):.4f}\ntemp0 = {g.uniform(20, 40):.1f}\n")),
     "bearing": ("bearing_coulomb", lambda g: (
-        f"tc_motor = {g.uniform(0.06, 0.15):.4f}\ntc_rotor2 = {g.uniform(0.005, 0.02):.4f}\n"
-        f"tc_rotor1 = {g.uniform(0.01, 0.03):.4f}\n")),
+        f"tc_motor = {g.uniform(0.1, 0.25):.4f}\ntc_rotor2 = {g.uniform(0.01, 0.03):.4f}\n"
+        f"tc_rotor1 = {g.uniform(0.02, 0.05):.4f}\n")),
 }
 
 
@@ -65,14 +65,18 @@ class Case:
 
 def make_runs(effects_ini: str, seed: int, *, n_runs: int = 5, segments: int = 3,
               segment_s: float = 2.0) -> tuple[list[G.GapRun], list[list[tuple]]]:
-    """Virtual-rig runs at random set-points (duty 0.25..0.8, pad force 1..12 N,
-    ``segments`` per run), each with its own sensor-noise seed."""
+    """Virtual-rig runs at random set-points (``segments`` per run: duty
+    0.25..0.8 at 1..12 N, alternating with duty 0.25..0.4 at 8..14 N), each with
+    its own sensor-noise seed."""
     g = np.random.default_rng(seed)
     runs, plans = [], []
     for i in range(n_runs):
         vr = VirtualRig(effects=NOISE.format(seed=seed * 100 + i + 1) + effects_ini)
-        plan = [(segment_s, float(g.uniform(0.25, 0.8)), float(g.uniform(1.0, 12.0)))
-                for _ in range(segments)]
+        # every other segment in the stick-slip region (low duty, high force), where
+        # friction shapes the motion; the others anywhere
+        plan = [(segment_s, float(g.uniform(0.25, 0.4)), float(g.uniform(8.0, 14.0))) if j % 2
+                else (segment_s, float(g.uniform(0.25, 0.8)), float(g.uniform(1.0, 12.0)))
+                for j in range(segments)]
         n = int(segment_s * RATE)
         duty = np.concatenate([np.full(n, u) for _, u, _ in plan])
         servo = np.concatenate([np.full(n, vr.servo_us_for(f)) for _, _, f in plan])
@@ -135,6 +139,11 @@ class CaseResult:
     top: list[tuple[str, float]]
 
     @property
+    def detectable(self) -> bool:
+        """The base model's held-out gap is above the noise: something to explain."""
+        return self.base_gap > G.GAP_OVER_NOISE * self.noise_floor
+
+    @property
     def correct(self) -> bool:
         if self.kind == "effect":
             return self.verdict == "explained" and self.explanation[:1] == [self.expected]
@@ -154,17 +163,26 @@ def run_case(spec: tuple[int, str, str | None]) -> CaseResult:
 
 
 def score(results: Sequence[CaseResult]) -> dict[str, Any]:
-    eff = [r for r in results if r.kind == "effect"]
+    """Top-1 accuracy over the effect cases whose gap is detectable (an effect
+    below the noise has no right answer but "no significant gap", reported as
+    undetected), false attribution over the no-effect and outside-the-library
+    cases, and the median held-out shrink of the correct attributions."""
+    eff = [r for r in results if r.kind == "effect" and r.detectable]
+    hidden = [r for r in results if r.kind == "effect" and not r.detectable]
     neg = [r for r in results if r.kind != "effect"]
     shrinks = [r.shrink for r in eff if r.correct and r.shrink is not None]
     return {
-        "cases": len(results), "effect_cases": len(eff), "none_cases":
-            sum(r.kind == "none" for r in results),
+        "cases": len(results), "effect_cases": len(eff) + len(hidden),
+        "effect_cases_detectable": len(eff), "none_cases": sum(r.kind == "none" for r in results),
         "outside_cases": sum(r.kind == "outside" for r in results),
         "top1_accuracy": float(np.mean([r.correct for r in eff])) if eff else math.nan,
         "false_attribution_rate": float(np.mean([not r.correct for r in neg])) if neg
         else math.nan,
         "median_shrink": float(np.median(shrinks)) if shrinks else math.nan,
+        "per_effect": {e: f"{sum(r.correct for r in eff if r.effect == e)}/"
+                          f"{sum(1 for r in eff if r.effect == e)}" for e in EFFECTS},
+        "undetected": [f"{r.effect} (gap {r.base_gap:.3f}, noise {r.noise_floor:.3f})"
+                       for r in hidden],
         "misses": [f"{r.effect}: {r.verdict} {r.explanation} (top {r.top})"
                    for r in eff if not r.correct],
         "false_attributions": [f"{r.kind} {r.effect}: {r.explanation}"

@@ -98,7 +98,7 @@ class RigGapModel:
                                  pos_add=fx.get("pos_add", 0.0),
                                  dir_asym=fx.get("dir_asym", 0.0),
                                  drift_rate=fx.get("drift_rate", 0.0),
-                                 mem_tau=fx.get("mem_tau", 0.0))
+                                 mem_tau=fx.get("mem_tau", 0.0), hyst=fx.get("hyst", 0.0))
         except ParameterError as e:
             raise SimulationRefused(str(e)) from None
         w = out["w"]
@@ -143,15 +143,18 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
                   "and current dynamics)",
                   [Param("motor_R", p.motor_R, 0.5 * p.motor_R, 2.0 * p.motor_R, "ohm"),
                    Param("motor_L", p.motor_L, 0.2 * p.motor_L, 5.0 * p.motor_L, "H")]),
-        RigEffect("deadband_saturation", "H-bridge dead band and supply loss",
+        RigEffect("deadband_saturation", "H-bridge dead band and supply loss: a duty lost "
+                  "per period, a share of the supply lost in the switches, the source's "
+                  "resistance in the armature circuit",
                   [Param("fx.deadband", 0.0, 0.0, 0.2, "duty"),
-                   Param("fx.v_loss", 0.0, 0.0, 0.3, "fraction of the supply")]),
+                   Param("fx.v_loss", 0.0, 0.0, 0.3, "fraction of the supply"),
+                   Param("motor_R", p.motor_R, p.motor_R, 1.5 * p.motor_R, "ohm")]),
         RigEffect("stribeck", "the Stribeck weakening has another shape (speed scale, "
                   "exponent)", [Param("fric.w_s", f.w_s, 0.2 * f.w_s, 5.0 * f.w_s, "rad/s"),
                                 Param("fric.delta", f.delta, 0.5, 2.0)]),
-        RigEffect("friction_hysteresis", "friction with memory: it follows the sliding "
-                  "curve of a lagged slip speed (hysteresis in the friction-speed plane)",
-                  [Param("fx.mem_tau", 0.0, 0.0, 0.2, "s")]),
+        RigEffect("friction_hysteresis", "friction hysteresis: higher while the slip speed "
+                  "grows than while it falls, and a memory of the slip speed (lag)",
+                  [Param("fx.hyst", 0.0, -0.3, 0.3), Param("fx.mem_tau", 0.0, 0.0, 0.2, "s")]),
         RigEffect("direction_friction", "friction depends on the direction of slip",
                   [Param("fx.dir_asym", 0.0, -0.3, 0.3)]),
         RigEffect("position_friction", "friction and pad force vary once per revolution "

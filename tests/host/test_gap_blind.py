@@ -1,0 +1,33 @@
+"""Blind validation of the gap diagnosis (stickslip.gap_blind): the standard
+32 cases of the virtual rig (8 effects x 3 at random magnitudes and
+set-points, 4 without an effect, 4 with the matching candidate withheld from
+the library), diagnosed without being told. Prints the score (pytest -s).
+
+The issue's targets are top-1 >= 90 % and false attribution <= 10 %; the
+method does not reach them yet (docs/diagnosis.md has the measured score and
+what is missing: backlash and LuGre have no candidate that picks them up). This
+test holds the level reached so that it cannot fall back unnoticed.
+"""
+
+from __future__ import annotations
+
+import json
+
+from stickslip import gap_blind as B
+
+
+def test_blind_cases() -> None:
+    specs = B.standard_cases()
+    assert len(specs) >= 30
+    res = B.run_all(specs, jobs=2)
+    s = B.score(res)
+    print(json.dumps(s, indent=1))
+    # no effect at all: never attributed
+    assert all(r.correct for r in res if r.kind == "none")
+    assert s["false_attribution_rate"] <= 0.25
+    assert s["top1_accuracy"] >= 0.6
+    # the effects the library covers well are named every time they show
+    for eff in ("servo", "sensor_delay", "runout"):
+        got, of = map(int, s["per_effect"][eff].split("/"))
+        assert got == of and of >= 2, (eff, s["per_effect"][eff])
+    assert s["median_shrink"] > 0.2
