@@ -72,6 +72,7 @@ pytest-host: setup
 bench: setup $(OUT)/bin/simavr_run
 	$(VENV)/bin/python tools/bench/run_bench.py
 	$(VENV)/bin/python tools/bench/hil_bench.py
+	$(VENV)/bin/python tools/bench/gap_bench.py
 	$(VENV)/bin/python tools/bench/sweep_bench.py
 
 DEMO_EXP := experiments/stickslip_55rpm.toml

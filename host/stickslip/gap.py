@@ -22,7 +22,9 @@ enough, and returns a :class:`Diagnosis` whose verdict is one of "explained",
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol, Sequence
 
@@ -350,11 +352,27 @@ def _with_effect(base: GapModel, base_fit: Fit, effect: Effect, train: Sequence[
     return res, sc
 
 
+_WORKER: tuple[Any, ...] = ()
+
+
+def _worker_init(*ctx: Any) -> None:
+    """A candidate-fitting process: keeps the base fit and the runs it is sent once."""
+    global _WORKER
+    _WORKER = ctx
+
+
+def _worker_fit(effect: Effect) -> tuple[CandidateResult, Score]:
+    base, base_fit, train, hold, base_score = _WORKER
+    return _with_effect(base, base_fit, effect, train, hold, base_score)
+
+
 def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect], *,
              holdout: Sequence[str] | None = None, try_pairs: bool = True, seed: int = 0,
+             jobs: int | None = None,
              signatures: Callable[[str, GapRun, dict[str, np.ndarray]], dict[str, Any]]
              | None = None, progress: Callable[[str], None] | None = None) -> Diagnosis:
-    """Run the whole diagnosis (see the module docstring)."""
+    """Run the whole diagnosis (see the module docstring). ``jobs``: processes
+    fitting candidates (default: all cores; 1 inside another pool)."""
     if holdout is None:
         train, hold = split(runs)
     else:
@@ -371,12 +389,25 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     floor = noise_floor(hold, base.outputs)
     results: list[CandidateResult] = []
     scores: list[Score] = []
-    for eff in candidates:
-        if progress:
-            progress(eff.name)
-        r, s = _with_effect(base, base_fit, eff, train, hold, base_score)
-        results.append(r)
-        scores.append(s)
+    jobs = min(jobs or os.cpu_count() or 1, len(candidates))
+    if jobs > 1:
+        # the runs go to each worker once (initializer), each task is one candidate
+        ctx = (base, base_fit, train, hold, base_score)
+        with cf.ProcessPoolExecutor(jobs, initializer=_worker_init, initargs=ctx) as ex:
+            futs = [ex.submit(_worker_fit, eff) for eff in candidates]
+            for eff, fut in zip(candidates, futs):
+                r, s = fut.result()
+                if progress:
+                    progress(eff.name)
+                results.append(r)
+                scores.append(s)
+    else:
+        for eff in candidates:
+            if progress:
+                progress(eff.name)
+            r, s = _with_effect(base, base_fit, eff, train, hold, base_score)
+            results.append(r)
+            scores.append(s)
     names = [r.name for r in hold]
     reps, best = _bootstrap(base_score, scores, names, rng)
     for i, r in enumerate(results):

@@ -154,7 +154,7 @@ def run_case(spec: tuple[int, str, str | None]) -> CaseResult:
     seed, kind, effect = spec
     case = make_case(seed, kind, effect)
     lib = [e for e in GR.library() if e.name in case.library]
-    d = G.diagnose(GR.RigGapModel(), case.runs, lib, seed=seed)
+    d = G.diagnose(GR.RigGapModel(), case.runs, lib, seed=seed, jobs=1)   # cases run in parallel
     chosen = next((c for c in d.candidates + d.pairs if c.name == " + ".join(d.explanation)),
                   None)
     return CaseResult(seed, kind, effect, case.expected, d.verdict, d.explanation,
