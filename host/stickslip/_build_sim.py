@@ -41,13 +41,12 @@ SIM_C = os.path.normpath(os.path.join(HERE, "..", "..", "sim_c"))
 # Host-side helpers compiled into the extension only (sim_c is not changed): run
 # the model in chunks of `every` steps and copy the state after each chunk, so
 # that Model.run() records without a Python call per step; the same with inputs
-# that change every chunk (Model.run_inputs, for fitting recordings).
+# that change every chunk and optional friction factors (Model.run_inputs and
+# Model.run_modified, for fitting recordings and the diagnosis' candidates).
 HOST_HELPER_CDEF = """
 const char *ss_host_source_hash(void);
 void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
                     uint8_t *stuck, ss_real *t_fric, int32_t *turns, uint32_t *steps);
-int32_t ss_host_run_inputs(ss_model *m, uint32_t n, uint32_t every, const double *u,
-                           const double *normal, double *w, uint8_t *stuck);
 typedef struct {
     double pos_amp, pos_phase; /* normal x (1 + pos_amp cos(theta_last - pos_phase)) */
     double pos_add;            /* + pos_add cos(theta_last - pos_phase), N */
@@ -80,24 +79,6 @@ void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
     }
 }
 
-/* Inputs held per sample (u[k], normal[k]) for `every` steps each; the speeds
- * of all n inertias (w: n x m->n) and the stick flag after each sample.
- * Returns -1, or the sample whose inputs the model refused (it stops there). */
-int32_t ss_host_run_inputs(ss_model *m, uint32_t n, uint32_t every, const double *u,
-                           const double *normal, double *w, uint8_t *stuck)
-{
-    uint32_t k, j;
-    for (k = 0; k < n; k++) {
-        if (ss_model_set_input(m, (ss_real)u[k], (ss_real)normal[k], 0) != 0)
-            return (int32_t)k;
-        ss_model_run(m, every);
-        for (j = 0; j < m->n; j++)
-            w[(size_t)k * m->n + j] = (double)m->x[m->n + j];
-        stuck[k] = m->stuck;
-    }
-    return -1;
-}
-
 typedef struct {
     double pos_amp, pos_phase; /* normal x (1 + pos_amp cos(theta_last - pos_phase)) */
     double pos_add;            /* + pos_add cos(theta_last - pos_phase), N */
@@ -108,8 +89,9 @@ typedef struct {
     double hyst;               /* normal x (1 +- hyst) while the slip speed grows / falls */
 } ss_host_fric_mod;
 
-/* As ss_host_run_inputs, with the normal force of each sample scaled by
- * state-dependent factors computed from the state at the sample's start:
+/* Inputs held per sample (u[k], normal[k]) for `every` steps each, the normal
+ * force of each sample scaled by state-dependent factors computed from the
+ * state at the sample's start (all zero: the inputs as given):
  * a host-side way to try friction effects the chain does not have (the
  * diagnosis' candidates), at the sample rate. Also returns the last
  * inertia's unwrapped angle and every spring's twist (twist: n x m->n). */
@@ -136,8 +118,14 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
             if (now > 0.0) f *= (double)ss_fric_curve(&m->fric, (ss_real)w_mem) / now;
         }
         nk = (normal[k] + (normal[k] > 0.0 ? fx->pos_add * c : 0.0)) * (f > 0.0 ? f : 0.0);
-        if (nk < 0.0) nk = 0.0;
-        if (nk > (double)m->normal_max) nk = (double)m->normal_max;
+        /* a factor may push a valid force past the model's range: the physical
+         * limit; a force out of range as given is refused below, not clamped */
+        if (normal[k] < 0.0 || normal[k] > (double)m->normal_max || normal[k] != normal[k])
+            nk = normal[k];
+        else if (nk < 0.0)
+            nk = 0.0;
+        else if (nk > (double)m->normal_max)
+            nk = (double)m->normal_max;
         if (ss_model_set_input(m, (ss_real)u[k], (ss_real)nk, 0) != 0)
             return (int32_t)k;
         ss_model_run(m, every);

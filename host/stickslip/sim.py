@@ -326,25 +326,10 @@ class Model:
         speeds of all inertias after each sample ((K, n), rad/s) and the stick
         flag ((K,), bool). A refused input raises ParameterError naming the
         sample; the samples before it have run."""
-        u = np.ascontiguousarray(u, dtype=np.float64)
-        normal = np.ascontiguousarray(np.broadcast_to(normal, u.shape), dtype=np.float64)
         if every < 1:
             raise ValueError("every must be >= 1")
-        ffi, lib = self._b.ffi, self._b.lib
-        w = np.zeros((u.size, self.n), dtype=np.float64)
-        stuck = np.zeros(u.size, dtype=np.uint8)
-        bad = lib.ss_host_run_inputs(self._m, u.size, int(every),
-                                     ffi.cast("double *", u.ctypes.data),
-                                     ffi.cast("double *", normal.ctypes.data),
-                                     ffi.cast("double *", w.ctypes.data),
-                                     ffi.cast("uint8_t *", stuck.ctypes.data))
-        if bad >= 0:
-            try:
-                self.set_input(float(u[bad]), float(normal[bad]))
-            except ParameterError as e:
-                e.add_note(f"at sample {bad} of run_inputs")
-                raise
-        return w, stuck.astype(bool)
+        out = self.run_modified(u, normal, every, 0.0)
+        return out["w"], out["stuck"]
 
     def run_modified(self, u: np.ndarray, normal: np.ndarray, every: int,
                      sample_dt: float, *, pos_amp: float = 0.0, pos_phase: float = 0.0,
@@ -381,9 +366,9 @@ class Model:
                                        ffi.cast("double *", twist.ctypes.data))
         if bad >= 0:
             try:
-                self.set_input(float(u[bad]), float(min(normal[bad], self.chain.normal_max)))
+                self.set_input(float(u[bad]), float(normal[bad]))
             except ParameterError as e:
-                e.add_note(f"at sample {bad} of run_modified")
+                e.add_note(f"at sample {bad}")
                 raise
         return {"w": w, "stuck": stuck.astype(bool), "theta": theta, "twist": twist}
 
