@@ -286,8 +286,10 @@ def test_encoder_counts_match_the_plant_over_a_million_edges(tmp_path) -> None:
         assert bad.size == 0, (k, o, bad[:5], c[bad[:5]], lo[bad[:5]], hi[bad[:5]])
         print(f"{k}: offset {o * 1e6:.0f} us, max |error| there "
               f"{np.max(np.abs(c - w[1])):.2f} counts")
-        # at rest: exactly the plant's count
-        assert d[k][-1] == int(truth_count[k][-1]), (k, d[k][-1], truth_count[k][-1])
+        # at rest: exactly the plant's count at the last frame's time (the truth file
+        # runs on until the board stops, and a resting shaft may still creep an edge)
+        at = np.flatnonzero(t_s <= t[-1] + o)[-1]
+        assert d[k][-1] == int(truth_count[k][at]), (k, d[k][-1], truth_count[k][at])
     for k in ("count_motor", "count_rotor"):                       # both ways, far
         assert d[k].max() > 200_000 and d[k].max() - d[k][-1] > 200_000, k
     edges = _edges_from_log(sb.log)
