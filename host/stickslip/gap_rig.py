@@ -178,6 +178,14 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
     ]
 
 
+def encoder_speed(theta: np.ndarray, step_rad: float, rate_hz: float
+                  ) -> tuple[np.ndarray, float]:
+    """An encoder angle's speed over the window, rad/s, and its declared noise
+    sd: the quantisation (uniform +-step/2) at both ends of the window."""
+    return (E.window_speed(theta, WINDOW, rate_hz),
+            float(step_rad / math.sqrt(6.0) * rate_hz / WINDOW))
+
+
 def run_from_virtual(name: str, run: Any, force_cmd: np.ndarray,
                      setpoint: dict[str, float] | None = None) -> GapRun:
     """A GapRun from a virtual-rig run: the commanded force is the model's input
@@ -185,18 +193,16 @@ def run_from_virtual(name: str, run: Any, force_cmd: np.ndarray,
     reading = (np.asarray(run.force_adc, float) + 0.5) * run.force_gain
     released = np.asarray(run.servo_us) < run.servo_contact_us
     reading[released] = 0.0
-    # declared noise: encoder quantisation through the speed window (uniform
-    # +-q/2 at both ends), the force reading's own noise and resolution
-    q = 2 * np.pi / np.array([run.cpr_motor, run.cpr_rotor1])
-    w_sd = q / math.sqrt(6.0) * run.rate_hz / WINDOW
+    # declared noise: the encoders' (encoder_speed), the force reading's own
+    # noise and resolution
+    w_m, sd_m = encoder_speed(run.angle("motor"), 2 * np.pi / run.cpr_motor, run.rate_hz)
+    w_r, sd_r = encoder_speed(run.angle("rotor1"), 2 * np.pi / run.cpr_rotor1, run.rate_hz)
     f_sd = math.hypot(E.reading_noise(reading, ~released), run.force_gain / math.sqrt(12.0))
     return GapRun(name, float(run.rate_hz),
                   {"duty": np.asarray(run.duty, float), "force_cmd": np.asarray(force_cmd, float)},
-                  {"w_motor": E.window_speed(run.angle("motor"), WINDOW, run.rate_hz),
-                   "w_rotor1": E.window_speed(run.angle("rotor1"), WINDOW, run.rate_hz),
-                   "force": reading},
+                  {"w_motor": w_m, "w_rotor1": w_r, "force": reading},
                   {"theta_rotor1": run.angle("rotor1")}, dict(setpoint or {}),
-                  {"w_motor": float(w_sd[0]), "w_rotor1": float(w_sd[1]), "force": f_sd})
+                  {"w_motor": sd_m, "w_rotor1": sd_r, "force": f_sd})
 
 
 def run_from_recording(name: str, rec: Any) -> GapRun:
@@ -217,15 +223,15 @@ def run_from_recording(name: str, rec: Any) -> GapRun:
     reading = np.asarray(d["force"], float) + 0.5 * gain
     released = np.asarray(d["servo_us"]) <= float(params.get("SERVO_MIN_US", 1000))
     reading[released] = 0.0
-    cpr = np.array([float(params.get("CPR_MOTOR", 2048)), float(params.get("CPR_ROTOR", 2048))])
-    w_sd = 2 * np.pi / cpr / math.sqrt(6.0) * fr.rate_hz / WINDOW
+    w_m, sd_m = encoder_speed(fr.theta_motor, 2 * np.pi / float(params.get("CPR_MOTOR", 2048)),
+                              fr.rate_hz)
+    w_r, sd_r = encoder_speed(fr.theta_rotor1, 2 * np.pi / float(params.get("CPR_ROTOR", 2048)),
+                              fr.rate_hz)
     f_sd = math.hypot(E.reading_noise(reading, ~released), gain / math.sqrt(12.0))
     return GapRun(name, fr.rate_hz, {"duty": fr.duty, "force_cmd": cmd},
-                  {"w_motor": E.window_speed(fr.theta_motor, WINDOW, fr.rate_hz),
-                   "w_rotor1": E.window_speed(fr.theta_rotor1, WINDOW, fr.rate_hz),
-                   "force": reading},
+                  {"w_motor": w_m, "w_rotor1": w_r, "force": reading},
                   {"theta_rotor1": fr.theta_rotor1}, {},
-                  {"w_motor": float(w_sd[0]), "w_rotor1": float(w_sd[1]), "force": f_sd})
+                  {"w_motor": sd_m, "w_rotor1": sd_r, "force": f_sd})
 
 
 def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -266,5 +272,5 @@ def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dic
     return {}
 
 
-__all__ = ["BASE_FIT", "OUTPUTS", "RigEffect", "RigGapModel", "library", "run_from_recording",
-           "run_from_virtual", "signatures"]
+__all__ = ["BASE_FIT", "OUTPUTS", "RigEffect", "RigGapModel", "encoder_speed", "library",
+           "run_from_recording", "run_from_virtual", "signatures"]
