@@ -4,6 +4,9 @@ its blind validation on the virtual rig.
 * ``diagnose RECORDING... [--holdout NAME...] [--exclude EFFECT...]``: where the
   rig model and the recordings disagree, which candidate effect explains it,
   how much it shrinks on held-out recordings; report.md with figures.
+* ``diagnose --csv RUN.csv... --map MAP.toml...``: the same on recordings from
+  another rig (CSV files and a channel map, :mod:`stickslip.gap_io`; run names
+  are the file stems); ``--export-csv RECORDING... --out DIR`` writes ours so.
 * ``diagnose --blind [--cases N]``: withheld-effect cases from the virtual rig,
   diagnosed without being told; top-1 accuracy, false attribution, shrink.
 
@@ -19,6 +22,7 @@ from pathlib import Path
 
 from . import gap as G
 from . import gap_blind as B
+from . import gap_io
 from . import gap_report
 from . import gap_rig as GR
 from . import recorder
@@ -41,8 +45,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "the virtual rig.")
     p.add_argument("recordings", nargs="*", type=Path, metavar="RECORDING",
                    help="recording directories (at least two)")
+    p.add_argument("--csv", nargs="+", type=Path, default=None, metavar="RUN.csv",
+                   help="runs from another rig: CSV files (with --map) instead of recordings")
+    p.add_argument("--map", nargs="+", type=Path, default=None, metavar="MAP.toml",
+                   help="--csv: the channel map, one for all files or one per file "
+                        "(docs/examples/foreign_map.toml)")
+    p.add_argument("--export-csv", nargs="+", type=Path, default=None, metavar="RECORDING",
+                   help="write recordings as CSV files and channel maps to --out, and stop")
     p.add_argument("--holdout", nargs="*", default=None, metavar="NAME",
-                   help="recordings (directory names) held out (default: every third)")
+                   help="runs held out: recording directory names or CSV file stems "
+                        "(default: every third)")
     names = [e.name for e in GR.library()]
     p.add_argument("--exclude", nargs="*", default=[], metavar="EFFECT", choices=names,
                    help="candidates left out of the library")
@@ -56,7 +68,67 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="output directory (default out/diagnosis)")
 
 
+def _export(args: argparse.Namespace) -> int:
+    for p in args.export_csv:
+        try:
+            rec = recorder.load(p)
+        except (OSError, ValueError, KeyError) as e:
+            _err(f"recording {p}: cannot read it ({e})")
+            return EXIT_USAGE
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+            m = gap_io.export_csv(rec, args.out / f"{p.name}.csv")
+        except (ValueError, KeyError) as e:
+            _err(f"recording {p}: cannot export it ({e})")
+            return EXIT_USAGE
+        except OSError as e:
+            _err(f"cannot write {args.out}: {e}")
+            return EXIT_FAIL
+        print(f"wrote {m.with_suffix('.csv')} and {m}")
+    return EXIT_OK
+
+
+def _csv_runs(args: argparse.Namespace) -> list[G.GapRun] | None:
+    """The --csv runs (None: an error was printed)."""
+    if args.map is None:
+        _err("--csv needs --map MAP.toml (the channel map)")
+        return None
+    if len(args.csv) < 2:
+        _err("at least two CSV runs are needed (one to fit, one to check)")
+        return None
+    stems = [p.stem for p in args.csv]
+    dup = next((s for s in stems if stems.count(s) > 1), None)
+    if dup is not None:
+        _err(f"--csv: two files named {dup!r}: run names (the file stems) must differ")
+        return None
+    try:
+        return gap_io.read_runs(args.csv, args.map)
+    except OSError as e:
+        _err(f"cannot read {e.filename}: {e.strerror}")
+    except ValueError as e:
+        _err(str(e))
+    return None
+
+
+def _csv_conflict(args: argparse.Namespace) -> str | None:
+    """Why --csv, --map or --export-csv do not go with the other arguments, or None."""
+    for opt, given in (("--csv", args.csv), ("--export-csv", args.export_csv)):
+        if given is not None and (args.recordings or args.blind):
+            return f"{opt} takes no RECORDING arguments and no --blind"
+    if args.csv is not None and args.export_csv is not None:
+        return "--csv and --export-csv exclude each other"
+    if args.map is not None and args.csv is None:
+        return "--map goes with --csv"
+    return None
+
+
 def command(args: argparse.Namespace) -> int:
+    conflict = _csv_conflict(args)
+    if conflict:
+        _err(conflict)
+        return EXIT_USAGE
+    if args.export_csv is not None:
+        return _export(args)
     if args.blind:
         if args.recordings:
             _err("--blind takes no recordings")
@@ -79,11 +151,13 @@ def command(args: argparse.Namespace) -> int:
             _err(f"cannot write {args.out}: {e}")
             return EXIT_FAIL
         return EXIT_OK
-    if len(args.recordings) < 2:
+    if args.csv is None and len(args.recordings) < 2:
         _err("at least two recordings are needed (one to fit, one to check)")
         return EXIT_USAGE
-    runs = []
-    for p in args.recordings:
+    runs = _csv_runs(args) if args.csv is not None else []
+    if runs is None:
+        return EXIT_USAGE
+    for p in args.recordings:       # none with --csv
         try:
             runs.append(GR.run_from_recording(p.name, recorder.load(p)))
         except (OSError, ValueError, KeyError) as e:
