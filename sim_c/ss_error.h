@@ -52,6 +52,8 @@ typedef enum {
     SS_F_SIM_H, SS_F_SIM_INTEGRATOR, SS_F_SIM_STICK_MODE, SS_F_SIM_TANH_EPS, SS_F_SIM_W_EPS,
     /* inputs (ss_model_set_input) */
     SS_F_INPUT_U, SS_F_INPUT_NORMAL,
+    /* set on a built model: the coupling's free play (ss_model_set_play) */
+    SS_F_INPUT_PLAY,
     SS_F_COUNT
 } ss_field;
 

@@ -266,6 +266,7 @@ int ss_model_init(ss_model *m, const ss_chain_params *p, const ss_sim_settings *
     m->r_eff = p->r_eff;
     m->normal_max = p->normal_max;
     m->w_max = p->w_max;
+    m->play_half = 0;
     m->u = 0;
     m->normal = 0;
     m->rN = 0;
@@ -290,6 +291,14 @@ void ss_model_force_step(ss_model *m, ss_real h)
     /* implicit current step: i' = (i + h/L (v - Ke w)) / (1 + h R / L) */
     m->cur_a = 1 / (1 + h * m->inv_L * m->motor_R);
     m->cur_b = h * m->inv_L * m->cur_a;
+}
+
+int ss_model_set_play(ss_model *m, ss_real play, ss_fault *fault)
+{
+    SS_CHECK(fault, m->n, 2, SS_MAX_DOF, SS_E_DOF, SS_F_CHAIN_N, 0);
+    SS_CHECK(fault, play, 0, SS_PLAY_MAX, SS_E_GEOMETRY, SS_F_INPUT_PLAY, 1);
+    m->play_half = SS_R(0.5) * play;
+    return SS_OK;
 }
 
 int ss_model_set_input(ss_model *m, ss_real u, ss_real normal, ss_fault *fault)
@@ -348,12 +357,32 @@ static ss_real bearing_coulomb(const ss_model *m, uint8_t j, ss_real w)
     return m->tc_slope[j] * w;
 }
 
+/* Twist of spring j that strains it: beyond spring 1's free play. */
+static ss_real strained_twist(const ss_model *m, uint8_t j, ss_real phi)
+{
+    if (j != 1 || m->play_half == 0)
+        return phi;
+    if (phi > m->play_half)
+        return phi - m->play_half;
+    if (phi < -m->play_half)
+        return phi + m->play_half;
+    return 0;
+}
+
+/* Torque of spring j at twist phi and twist rate d: nothing within the play. */
+static ss_real spring_law(const ss_model *m, uint8_t j, ss_real phi, ss_real d)
+{
+    if (j == 1 && m->play_half != 0 && !SS_ABS_GT(phi, m->play_half))
+        return 0;
+    return m->k[j] * strained_twist(m, j, phi) + m->c[j] * d;
+}
+
 /* Torque of spring j on inertia j (positive forward). */
 static ss_real spring_torque(const ss_model *m, const ss_real *x, uint8_t j)
 {
     const ss_real *w = x + m->n;
     ss_real w_above = (j > 0) ? w[j - 1] : m->u;
-    return m->k[j] * x[j] + m->c[j] * (w_above - w[j]);
+    return spring_law(m, j, x[j], w_above - w[j]);
 }
 
 ss_real ss_model_external_torque(const ss_model *m, const ss_real *x)
@@ -453,7 +482,7 @@ static void step_euler(ss_model *m)
         if (j < last) {
             ss_real d = wj - w[j + 1];
             x[j + 1] += h * d;
-            t_below = m->k[j + 1] * x[j + 1] + m->c[j + 1] * d;
+            t_below = spring_law(m, (uint8_t)(j + 1), x[j + 1], d);
         }
         net = t_above - t_below;
         /* the friction body's bearing Coulomb loss is part of its stick switch */
@@ -594,7 +623,8 @@ ss_real ss_model_energy(const ss_model *m)
     ss_real e = 0;
     for (j = 0; j < m->n; j++) {
         ss_real w = m->x[SS_X_W(m, j)];
-        e += SS_R(0.5) * w * w / m->inv_J[j] + SS_R(0.5) * m->k[j] * m->x[j] * m->x[j];
+        ss_real s = strained_twist(m, j, m->x[j]);
+        e += SS_R(0.5) * w * w / m->inv_J[j] + SS_R(0.5) * m->k[j] * s * s;
     }
     return e;
 }

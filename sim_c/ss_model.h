@@ -96,6 +96,7 @@ typedef struct {
     ss_real cur_a, cur_b; /* implicit current step factors */
     ss_real pi_kp, pi_ki, pi_tmax;
     ss_real r_eff, normal_max, w_max;
+    ss_real play_half; /* half the free play of spring 1, rad (0: none) */
     ss_fric fric;
     /* inputs */
     ss_real u;      /* drive input (see ss_drive_kind) */
@@ -136,6 +137,14 @@ void ss_model_force_step(ss_model *m, ss_real h);
 /* Set the inputs: drive u and normal force (0..normal_max). Out of range:
  * error code, inputs unchanged. Duty is -1..1; speeds within +-w_max. */
 int ss_model_set_input(ss_model *m, ss_real u, ss_real normal, ss_fault *fault);
+
+/* Free play (total, rad) in spring 1, the coupling between inertias 0 and 1:
+ * the spring carries k (phi -+ play/2) + c phi' beyond the play and nothing
+ * within it (the twist starts centred). A backlash in a gearbox or coupling;
+ * 0 removes it. Needs n >= 2; play 0..SS_PLAY_MAX, else an error and m
+ * unchanged. Linear analysis (frequencies, stable step) ignores the play. */
+#define SS_PLAY_MAX ((ss_real)1.0)
+int ss_model_set_play(ss_model *m, ss_real play, ss_fault *fault);
 
 /* Advance one fixed step. */
 void ss_model_step(ss_model *m);

@@ -92,6 +92,8 @@ class RigGapModel:
         every = round(1.0 / (rate * H))
         try:
             m = Model(p, SimSettings(h=H), precision="double")
+            if "play" in fx:
+                m.set_play(fx["play"])
             out = m.run_modified(duty, np.clip(force, 0.0, p.normal_max), every, 1.0 / rate,
                                  pos_amp=fx.get("pos_amp", 0.0),
                                  pos_phase=fx.get("pos_phase", 0.0),
@@ -103,12 +105,6 @@ class RigGapModel:
             raise SimulationRefused(str(e)) from None
         w = out["w"]
         w_m = E.window_mean(w[:, 0], WINDOW)
-        if "backlash" in fx:
-            # lost motion at the motor encoder: the motor side leads or lags by half
-            # the play as the coupling torque changes sign
-            t1 = p.k_shaft1 * out["twist"][:, 1]
-            shift = 0.5 * fx["backlash"] * np.tanh(t1 / 0.005)
-            w_m = w_m + E.window_speed(shift, WINDOW, rate)
         if "pos_add" in fx:      # the run-out's force change is real: the sensor sees it
             force = np.where(force > 0, force + fx["pos_add"]
                              * np.cos(out["theta"] - fx.get("pos_phase", 0.0)), 0.0)
@@ -161,8 +157,8 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
                   "of rotor 1", [Param("fx.pos_amp", 0.0, 0.0, 0.5),
                                  Param("fx.pos_add", 0.0, 0.0, 5.0, "N"),
                                  Param("fx.pos_phase", 0.0, -math.pi, math.pi, "rad")]),
-        RigEffect("backlash", "free play in the motor coupling (lost motion at the motor "
-                  "encoder)", [Param("fx.backlash", 0.0, 0.0, 0.1, "rad")]),
+        RigEffect("backlash", "free play in the motor coupling: shaft 1 carries no torque "
+                  "within the play", [Param("fx.play", 0.0, 0.0, 0.2, "rad")]),
         RigEffect("actuator_lag", "the brake servo lags the command and falls short of it",
                   [Param("fx.act_tau", 0.0, 0.0, 0.3, "s"),
                    Param("fx.act_delay", 0.0, 0.0, 0.1, "s"),

@@ -312,6 +312,13 @@ class Model:
         rc = self._b.lib.ss_model_set_input(self._m, float(u), float(normal), self._fault)
         self._check(rc, {"u": float(u), "normal": float(normal)})
 
+    def set_play(self, play: float) -> None:
+        """Free play (total, rad, 0..SS_PLAY_MAX) in spring 1, the coupling
+        between inertias 0 and 1 (ss_model_set_play): a backlash. Rejected values
+        raise ParameterError and leave the model unchanged."""
+        rc = self._b.lib.ss_model_set_play(self._m, float(play), self._fault)
+        self._check(rc, {"play": float(play), "n": self.n})
+
     def step(self) -> None:
         """Advance one step h."""
         self._b.lib.ss_model_step(self._m)

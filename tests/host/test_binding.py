@@ -101,7 +101,7 @@ def test_every_field_enum_names_a_dataclass_member() -> None:
         assert dotted is not None
         set_name, member = dotted.split(".")
         if set_name == "input":
-            assert member in ("u", "normal")
+            assert member in ("u", "normal", "play")
         else:
             assert member in [f.name for f in dataclasses.fields(FIELD_SETS[set_name])], name
     assert field_name("SS_F_RIG_J_MOTOR") == "rig.J_motor"

@@ -122,3 +122,25 @@ def test_euler_speed_update_follows_deriv(mode: str, precision: str) -> None:
     # rates are ~50 rad/s^2 here (bit friction ~1.6e4 N m on 374 kg m^2)
     est = (m.state[n : 2 * n] - x0[n : 2 * n]) / m.h
     np.testing.assert_allclose(est, rate, rtol=0.01, atol=0.5)
+
+
+def test_free_play_offsets_the_loaded_coupling_by_half_the_play() -> None:
+    """Driven steadily against the pad, shaft 1 carries the same torque with and
+    without play: its twist is larger by exactly half the play."""
+    rig = stickslip.RigParams()
+    twists = []
+    for play in (0.0, 0.1):
+        m = stickslip.Model(rig, stickslip.SimSettings(h=1e-4), precision="double")
+        m.set_play(play)
+        out = m.run_modified(np.full(30000, 0.6), np.full(30000, 3.0), 10, 1e-3)
+        assert np.ptp(out["w"][-500:, 2]) < 0.01           # steady sliding
+        twists.append(out["twist"][-1, 1])
+    assert twists[1] - twists[0] == pytest.approx(0.05, abs=5e-4)
+
+
+def test_free_play_out_of_range_names_the_field_and_changes_nothing() -> None:
+    m = stickslip.Model(stickslip.RigParams(), precision="double")
+    m.set_play(0.05)
+    with pytest.raises(stickslip.ParameterError, match=r"input\.play = 1\.5 .*\[0, 1\]"):
+        m.set_play(1.5)
+    assert m.cdata.play_half == pytest.approx(0.025)
