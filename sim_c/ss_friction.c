@@ -12,7 +12,7 @@ static ss_real stribeck_formula(const ss_fric_params *p, ss_real w_abs)
 int ss_fric_validate(const ss_fric_params *p, ss_fault *fault)
 {
     uint8_t i;
-    SS_CHECK(fault, p->law, SS_FRIC_COULOMB, SS_FRIC_LUGRE, SS_E_ENUM, SS_F_FRIC_LAW, 0);
+    SS_CHECK(fault, p->law, SS_FRIC_COULOMB, SS_FRIC_ELASTOPLASTIC, SS_E_ENUM, SS_F_FRIC_LAW, 0);
     SS_CHECK(fault, p->mu_v, 0, 10, SS_E_FRICTION, SS_F_FRIC_MU_V, 0);
     switch (p->law) {
     case SS_FRIC_VISCOUS:
@@ -27,7 +27,7 @@ int ss_fric_validate(const ss_fric_params *p, ss_fault *fault)
             SS_CHECK(fault, p->pw_mu[i], 0, 2, SS_E_FRICTION, SS_F_FRIC_PW_MU, i);
         }
         break;
-    default: /* Coulomb, Stribeck, LuGre */
+    default: /* Coulomb, Stribeck, LuGre, elasto-plastic */
         SS_CHECK(fault, p->mu_s, 0, 2, SS_E_FRICTION, SS_F_FRIC_MU_S, 0);
         SS_CHECK(fault, p->mu_c, (p->law == SS_FRIC_LUGRE) ? SS_R(1e-4) : 0, 2, SS_E_FRICTION,
                  SS_F_FRIC_MU_C, 0);
@@ -35,7 +35,7 @@ int ss_fric_validate(const ss_fric_params *p, ss_fault *fault)
             break;
         SS_CHECK(fault, p->w_s, SS_R(1e-4), SS_R(1e3), SS_E_FRICTION, SS_F_FRIC_W_S, 0);
         SS_CHECK(fault, p->delta, SS_R(0.5), 4, SS_E_FRICTION, SS_F_FRIC_DELTA, 0);
-        if (p->law == SS_FRIC_LUGRE) {
+        if (p->law == SS_FRIC_LUGRE || p->law == SS_FRIC_ELASTOPLASTIC) {
             SS_CHECK(fault, p->sigma0, SS_R(1e-3), SS_R(1e7), SS_E_FRICTION, SS_F_FRIC_SIGMA0, 0);
             SS_CHECK(fault, p->sigma1, 0, SS_R(1e4), SS_E_FRICTION, SS_F_FRIC_SIGMA1, 0);
         }
@@ -77,7 +77,7 @@ int ss_fric_init(ss_fric *f, const ss_fric_params *p, ss_fault *fault)
         f->w_end = p->pw_w[p->n_points - 1];
         f->mu_end = p->pw_mu[p->n_points - 1];
         break;
-    default: /* Stribeck, LuGre: tabulate the curve once */
+    default: /* Stribeck, LuGre, elasto-plastic: tabulate the curve once */
         /* interval i of x = w * inv_dw is the chord a[i] + b[i] x of the curve,
          * so that a look-up costs one conversion, one multiply and one add */
         f->w_end = SS_FRIC_TABLE_SPAN * p->w_s;
@@ -150,6 +150,15 @@ ss_real ss_fric_lugre(const ss_fric *f, ss_real w, ss_real z, ss_real *dz)
     return f->sigma0 * z + f->sigma1 * d + f->mu_v * w;
 }
 
+ss_real ss_fric_elastoplastic(const ss_fric *f, ss_real w, ss_real z, ss_real *dz)
+{
+    ss_real limit = ss_fric_curve(f, SS_FABS(w));
+    ss_real t = f->sigma0 * z;
+    /* sliding: at the limit and still loading in the direction of z */
+    *dz = (SS_FABS(t) >= limit && t * w > 0) ? 0 : w;
+    return t + f->sigma1 * *dz + f->mu_v * w;
+}
+
 ss_real ss_fric_mu_formula(const ss_fric_params *p, ss_real w)
 {
     ss_real w_abs = SS_FABS(w);
@@ -172,7 +181,7 @@ ss_real ss_fric_mu_formula(const ss_fric_params *p, ss_real w)
                 break;
             }
         break;
-    default: /* Stribeck; LuGre in steady sliding equals it */
+    default: /* Stribeck; LuGre and elasto-plastic in steady sliding equal it */
         k = stribeck_formula(p, w_abs);
         break;
     }

@@ -18,7 +18,9 @@ typedef enum {
     SS_FRIC_VISCOUS = 1,   /* mu_v * w only, no static friction */
     SS_FRIC_STRIBECK = 2,  /* mu_c + (mu_s - mu_c) exp(-(|w|/w_s)^delta) */
     SS_FRIC_PIECEWISE = 3, /* linear between (pw_w[i], pw_mu[i]), flat after the last */
-    SS_FRIC_LUGRE = 4      /* LuGre bristle model with the Stribeck curve as g(w) */
+    SS_FRIC_LUGRE = 4,     /* LuGre bristle model with the Stribeck curve as g(w) */
+    SS_FRIC_ELASTOPLASTIC = 5 /* elastic pre-sliding up to the Stribeck curve, then plastic
+                                 (a reset integrator, Haessig & Friedland 1991) */
 } ss_fric_law;
 
 typedef struct {
@@ -31,8 +33,8 @@ typedef struct {
     ss_real mu_v;              /* viscous coefficient, s/rad; added to every law (LuGre's sigma2) */
     ss_real pw_w[SS_PWL_MAX];  /* piecewise: slip speeds, rad/s, pw_w[0] = 0, ascending */
     ss_real pw_mu[SS_PWL_MAX]; /* piecewise: mu at those speeds; pw_mu[0] is the static value */
-    ss_real sigma0;            /* LuGre bristle stiffness, 1/rad */
-    ss_real sigma1;            /* LuGre bristle damping, s/rad */
+    ss_real sigma0;            /* LuGre / elasto-plastic contact stiffness, 1/rad */
+    ss_real sigma1;            /* LuGre / elasto-plastic contact damping, s/rad */
 } ss_fric_params;
 
 typedef struct {
@@ -72,6 +74,12 @@ ss_real ss_fric_mu_tanh(const ss_fric *f, ss_real w, ss_real eps);
 /* LuGre: coefficient for slip speed w and bristle deflection z (rad); writes
  * dz/dt to *dz. */
 ss_real ss_fric_lugre(const ss_fric *f, ss_real w, ss_real z, ss_real *dz);
+
+/* Elasto-plastic: coefficient for slip speed w and contact deflection z
+ * (rad); writes dz/dt to *dz: w while the contact is elastic (sigma0 |z| below
+ * the Stribeck curve at |w|, or w unloading it), 0 while it slides. The model
+ * keeps sigma0 |z| at or below the curve. */
+ss_real ss_fric_elastoplastic(const ss_fric *f, ss_real w, ss_real z, ss_real *dz);
 
 /* The exact formula of the law (with exp/pow), for tests and reference use.
  * For LuGre it is the steady-state (z at equilibrium) value. */

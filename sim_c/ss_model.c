@@ -96,7 +96,7 @@ static ss_real damping_bound(const ss_chain_params *p, const ss_sim_settings *s)
     if (p->fric.law == SS_FRIC_PIECEWISE)
         mu_peak = p->fric.pw_mu[0];
     fric_d = rN * p->fric.mu_v;
-    if (p->fric.law == SS_FRIC_LUGRE)
+    if (p->fric.law >= SS_FRIC_LUGRE) /* a contact state: LuGre, elasto-plastic */
         fric_d += rN * p->fric.sigma1;
     else if (s->stick_mode == SS_STICK_TANH)
         fric_d += (rN * mu_peak + p->tc[n - 1]) / s->tanh_eps;
@@ -105,7 +105,7 @@ static ss_real damping_bound(const ss_chain_params *p, const ss_sim_settings *s)
         ss_real c_below = (j + 1 < n) ? p->c[j + 1] : 0;
         ss_real d = c_above + c_below + p->b[j];
         /* the friction body's Coulomb loss belongs to its stick switch */
-        if (j + 1 < n || s->stick_mode != SS_STICK_SWITCH || p->fric.law == SS_FRIC_LUGRE)
+        if (j + 1 < n || s->stick_mode != SS_STICK_SWITCH || p->fric.law >= SS_FRIC_LUGRE)
             d += p->tc[j] / s->w_eps;
         ss_real r;
         if (j == 0 && p->drive == SS_DRIVE_PI)
@@ -129,7 +129,7 @@ ss_real ss_chain_max_stable_step(const ss_chain_params *p, const ss_sim_settings
 {
     ss_real a[SS_MAX_DOF], e[SS_MAX_DOF], w2, gam, h;
     ss_real k_lugre = 0;
-    if (p->fric.law == SS_FRIC_LUGRE)
+    if (p->fric.law >= SS_FRIC_LUGRE)
         k_lugre = p->r_eff * p->normal_max * p->fric.sigma0;
     chain_matrix(p, k_lugre, a, e);
     w2 = eigenvalue(a, e, p->n, (uint8_t)(p->n - 1), gershgorin_max(a, e, p->n) * SS_R(1.001) +
@@ -240,7 +240,8 @@ int ss_model_init(ss_model *m, const ss_chain_params *p, const ss_sim_settings *
     m->n = p->n;
     m->drive = p->drive;
     m->integrator = s->integrator;
-    m->stick_mode = (p->fric.law == SS_FRIC_LUGRE) ? SS_STICK_TANH : s->stick_mode;
+    /* a contact state replaces the stick switch */
+    m->stick_mode = (p->fric.law >= SS_FRIC_LUGRE) ? SS_STICK_TANH : s->stick_mode;
     m->w_eps = s->w_eps;
     m->tanh_eps = s->tanh_eps;
     for (j = 0; j < SS_MAX_DOF; j++) {
@@ -410,6 +411,8 @@ static ss_real friction_element(const ss_model *m, const ss_real *x, int8_t dir,
     *dz = 0;
     if (m->fric.law == SS_FRIC_LUGRE)
         return m->rN * ss_fric_lugre(&m->fric, w, x[SS_X_Z(m)], dz);
+    if (m->fric.law == SS_FRIC_ELASTOPLASTIC)
+        return m->rN * ss_fric_elastoplastic(&m->fric, w, x[SS_X_Z(m)], dz);
     if (m->stick_mode == SS_STICK_TANH)
         return m->rN * ss_fric_mu_tanh(&m->fric, w, m->tanh_eps);
     if (dir == 0)
@@ -504,7 +507,19 @@ static void step_euler(ss_model *m)
         ss_real wl = w[last], wa = SS_FABS(wl);
         ss_real g = ss_fric_curve(&m->fric, wa);
         x[SS_X_Z(m)] = (x[SS_X_Z(m)] + h * wl) / (1 + h * m->fric.sigma0 * wa / g);
+    } else if (m->fric.law == SS_FRIC_ELASTOPLASTIC) {
+        x[SS_X_Z(m)] += h * w[last]; /* elastic; the limit is applied after the step */
     }
+}
+
+/* Elasto-plastic contact: a deflection beyond the sliding curve at the new
+ * speed slips back to it (the plastic part of the step). */
+static void contact_limit(ss_model *m)
+{
+    ss_real *z = &m->x[SS_X_Z(m)];
+    ss_real limit = ss_fric_curve(&m->fric, SS_FABS(m->x[SS_X_W(m, m->n - 1)]));
+    if (SS_ABS_GT(m->fric.sigma0 * *z, limit))
+        *z = (SS_NEG(*z) ? -limit : limit) / m->fric.sigma0;
 }
 
 /* x + a * k into t over the first nx states */
@@ -565,6 +580,8 @@ void ss_model_step(ss_model *m)
         step_rk4(m);
     else
         step_euler(m);
+    if (m->fric.law == SS_FRIC_ELASTOPLASTIC)
+        contact_limit(m);
 
     /* A zero crossing of the slip speed inside the step ends at rest when
      * static friction can hold the body there; otherwise it reverses. */

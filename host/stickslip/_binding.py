@@ -57,7 +57,14 @@ def build_is_current(ffi: Any, lib: Any) -> bool | None:
     return built == _build_sim.source_hash()
 
 
+_CHECKED: set[str] = set()
+
+
 def check_current(ffi: Any, lib: Any, name: str) -> None:
+    """Warn (once per process and module) when the module is older than sim_c."""
+    if name in _CHECKED:
+        return
+    _CHECKED.add(name)
     if build_is_current(ffi, lib) is False:
         warnings.warn(
             f"{name} was built from older sim_c sources; rebuild with "

@@ -43,20 +43,21 @@ SIM_C = os.path.normpath(os.path.join(HERE, "..", "..", "sim_c"))
 # that Model.run() records without a Python call per step; the same with inputs
 # that change every chunk and optional friction factors (Model.run_inputs and
 # Model.run_modified, for fitting recordings and the diagnosis' candidates).
-HOST_HELPER_CDEF = """
-const char *ss_host_source_hash(void);
-void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
-                    uint8_t *stuck, ss_real *t_fric, int32_t *turns, uint32_t *steps);
-typedef struct {
+FRIC_MOD_STRUCT = """typedef struct {
     double pos_amp, pos_phase; /* normal x (1 + pos_amp cos(theta_last - pos_phase)) */
     double pos_add;            /* + pos_add cos(theta_last - pos_phase), N */
     double dir_asym;           /* normal x (1 + dir_asym sign(w_last)) */
     double drift_rate;         /* normal x (1 + drift_rate t), t: s since the run's start */
     double mem_tau;            /* friction memory: mu follows its sliding curve of a
                                   lagged slip speed (time constant, s; 0: off) */
-    double hyst;               /* normal x (1 +- hyst) while the slip speed grows / falls */
 } ss_host_fric_mod;
-int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const double *u,
+"""
+
+HOST_HELPER_CDEF = """
+const char *ss_host_source_hash(void);
+void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
+                    uint8_t *stuck, ss_real *t_fric, int32_t *turns, uint32_t *steps);
+""" + FRIC_MOD_STRUCT + """int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const double *u,
                              const double *normal, const ss_host_fric_mod *fx, double dt_sample,
                              double *w, uint8_t *stuck, double *theta, double *twist);
 """
@@ -79,16 +80,7 @@ void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
     }
 }
 
-typedef struct {
-    double pos_amp, pos_phase; /* normal x (1 + pos_amp cos(theta_last - pos_phase)) */
-    double pos_add;            /* + pos_add cos(theta_last - pos_phase), N */
-    double dir_asym;           /* normal x (1 + dir_asym sign(w_last)) */
-    double drift_rate;         /* normal x (1 + drift_rate t), t: s since the run's start */
-    double mem_tau;            /* friction memory: mu follows its sliding curve of a
-                                  lagged slip speed (time constant, s; 0: off) */
-    double hyst;               /* normal x (1 +- hyst) while the slip speed grows / falls */
-} ss_host_fric_mod;
-
+""" + FRIC_MOD_STRUCT + """
 /* Inputs held per sample (u[k], normal[k]) for `every` steps each, the normal
  * force of each sample scaled by state-dependent factors computed from the
  * state at the sample's start (all zero: the inputs as given):
@@ -100,7 +92,7 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
                              double *w, uint8_t *stuck, double *theta, double *twist)
 {
     uint32_t k, j, last = m->n - 1u;
-    double w_mem = fabs((double)m->x[m->n + last]), w_prev = (double)m->x[m->n + last];
+    double w_mem = fabs((double)m->x[m->n + last]);
     double a_mem = fx->mem_tau > 0.0 ? exp(-dt_sample / fx->mem_tau) : 0.0;
     for (k = 0; k < n; k++) {
         double wl = (double)m->x[m->n + last];
@@ -110,8 +102,6 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
         double nk;
         if (wl > 0.0) f += fx->dir_asym;
         else if (wl < 0.0) f -= fx->dir_asym;
-        if (!m->stuck && wl != w_prev) f += (wl - w_prev) * wl > 0.0 ? fx->hyst : -fx->hyst;
-        w_prev = wl;
         w_mem = a_mem * w_mem + (1.0 - a_mem) * fabs(wl);
         if (fx->mem_tau > 0.0 && !m->stuck) {
             double now = (double)ss_fric_curve(&m->fric, (ss_real)fabs(wl));

@@ -197,12 +197,12 @@ def window_speed(theta: np.ndarray, window: int, rate_hz: float) -> np.ndarray:
 
 def window_mean(w: np.ndarray, window: int) -> np.ndarray:
     """The same window applied to sampled speeds (trapezoid over the window)."""
+    n = len(w)
     c = np.concatenate([[0.0], np.cumsum(w)])
-    out = np.full(len(w), np.nan)
-    k = np.arange(window, len(w))
-    # sum of w[k-window+1 .. k-1] + (w[k-window] + w[k]) / 2
-    inner = c[k] - c[k - window + 1]
-    out[window:] = (inner + 0.5 * (w[k - window] + w[k])) / window
+    out = np.full(n, np.nan)
+    # at k = window..n-1: sum of w[k-window+1 .. k-1] + (w[k-window] + w[k]) / 2
+    inner = c[window:n] - c[1:n - window + 1]
+    out[window:] = (inner + 0.5 * (w[:n - window] + w[window:])) / window
     return out
 
 

@@ -366,6 +366,29 @@ def _worker_fit(effect: Effect) -> tuple[CandidateResult, Score]:
     return _with_effect(base, base_fit, effect, train, hold, base_score)
 
 
+def _fit_effects(effects: list[Effect], ctx: tuple[Any, ...], jobs: int | None,
+                 progress: Callable[[str], None] | None) -> list[tuple[CandidateResult, Score]]:
+    """Each effect fitted and scored (``_with_effect`` with ``ctx``), on ``jobs``
+    processes (default: all cores), in the order given."""
+    jobs = min(jobs or os.cpu_count() or 1, len(effects))
+    if jobs <= 1:
+        out = []
+        for eff in effects:
+            if progress:
+                progress(eff.name)
+            out.append(_with_effect(*ctx[:2], eff, *ctx[2:]))
+        return out
+    # the runs go to each worker once (initializer), each task is one effect
+    with cf.ProcessPoolExecutor(jobs, initializer=_worker_init, initargs=ctx) as ex:
+        futs = [ex.submit(_worker_fit, eff) for eff in effects]
+        out = []
+        for eff, fut in zip(effects, futs):
+            out.append(fut.result())
+            if progress:
+                progress(eff.name)
+        return out
+
+
 def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect], *,
              holdout: Sequence[str] | None = None, try_pairs: bool = True, seed: int = 0,
              jobs: int | None = None,
@@ -387,27 +410,10 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     base_score = score(base, base_fit.values, hold)
     g_base = base_score.gap()
     floor = noise_floor(hold, base.outputs)
-    results: list[CandidateResult] = []
-    scores: list[Score] = []
-    jobs = min(jobs or os.cpu_count() or 1, len(candidates))
-    if jobs > 1:
-        # the runs go to each worker once (initializer), each task is one candidate
-        ctx = (base, base_fit, train, hold, base_score)
-        with cf.ProcessPoolExecutor(jobs, initializer=_worker_init, initargs=ctx) as ex:
-            futs = [ex.submit(_worker_fit, eff) for eff in candidates]
-            for eff, fut in zip(candidates, futs):
-                r, s = fut.result()
-                if progress:
-                    progress(eff.name)
-                results.append(r)
-                scores.append(s)
-    else:
-        for eff in candidates:
-            if progress:
-                progress(eff.name)
-            r, s = _with_effect(base, base_fit, eff, train, hold, base_score)
-            results.append(r)
-            scores.append(s)
+    ctx = (base, base_fit, train, hold, base_score)
+    fitted = _fit_effects(list(candidates), ctx, jobs, progress)
+    results = [r for r, _ in fitted]
+    scores = [sc for _, sc in fitted]
     names = [r.name for r in hold]
     reps, best = _bootstrap(base_score, scores, names, rng)
     for i, r in enumerate(results):
@@ -427,13 +433,11 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     if try_pairs and len(sig) >= 2 and sig[0].gap_holdout > GAP_OVER_NOISE * floor:
         by = {c.name: e for c, e in zip(results, [candidates[i] for i in order])}
         top = sig[:3]
-        pscores = []
-        for a in range(len(top)):
-            for b in range(a + 1, len(top)):
-                combo = _Pair(by[top[a].name], by[top[b].name])
-                r, s = _with_effect(base, base_fit, combo, train, hold, base_score)
-                pairs.append(r)
-                pscores.append(s)
+        combos: list[Effect] = [_Pair(by[top[a].name], by[top[b].name])
+                                for a in range(len(top)) for b in range(a + 1, len(top))]
+        pfit = _fit_effects(combos, ctx, jobs, progress)
+        pairs = [r for r, _ in pfit]
+        pscores = [sc for _, sc in pfit]
         if pairs:
             reps2, _ = _bootstrap(base_score, pscores, names, rng)
             for i, r in enumerate(pairs):

@@ -22,6 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import estimate as E
+from ._binding import load
 from .gap import GapRun, Param, SimulationRefused
 from .sim import Model, ParameterError, RigParams, SimSettings
 
@@ -80,6 +81,12 @@ class RigGapModel:
         rig_fields = {k: x for k, x in v.items() if not k.startswith("fx.")}
         p = E.with_params(self.rig, rig_fields)
         fx = {k[3:]: x for k, x in v.items() if k.startswith("fx.")}
+        if "contact_compliance" in fx:
+            # the pad contact as an elasto-plastic spring and damper instead of
+            # the stick switch (sim_c's SS_FRIC_ELASTOPLASTIC)
+            p.fric.law = load("double").lib.SS_FRIC_ELASTOPLASTIC
+            p.fric.sigma0 = 1.0 / fx["contact_compliance"]
+            p.fric.sigma1 = fx.get("contact_damping", 0.0)
         rate = run.rate_hz
         duty = run.inputs["duty"]
         if "deadband" in fx or "v_loss" in fx:
@@ -100,7 +107,7 @@ class RigGapModel:
                                  pos_add=fx.get("pos_add", 0.0),
                                  dir_asym=fx.get("dir_asym", 0.0),
                                  drift_rate=fx.get("drift_rate", 0.0),
-                                 mem_tau=fx.get("mem_tau", 0.0), hyst=fx.get("hyst", 0.0))
+                                 mem_tau=fx.get("mem_tau", 0.0))
         except ParameterError as e:
             raise SimulationRefused(str(e)) from None
         w = out["w"]
@@ -148,9 +155,12 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
         RigEffect("stribeck", "the Stribeck weakening has another shape (speed scale, "
                   "exponent)", [Param("fric.w_s", f.w_s, 0.2 * f.w_s, 5.0 * f.w_s, "rad/s"),
                                 Param("fric.delta", f.delta, 0.5, 2.0)]),
-        RigEffect("friction_hysteresis", "friction hysteresis: higher while the slip speed "
-                  "grows than while it falls, and a memory of the slip speed (lag)",
-                  [Param("fx.hyst", 0.0, -0.3, 0.3), Param("fx.mem_tau", 0.0, 0.0, 0.2, "s")]),
+        RigEffect("friction_hysteresis", "friction hysteresis: the pad contact is elastic "
+                  "(pre-sliding) up to the sliding curve and plastic beyond, and the "
+                  "friction remembers the slip speed (lag)",
+                  [Param("fx.contact_compliance", 1e-3, 5e-4, 0.1, "rad per unit mu"),
+                   Param("fx.contact_damping", 0.0, 0.0, 2.0, "s/rad"),
+                   Param("fx.mem_tau", 0.0, 0.0, 0.2, "s")]),
         RigEffect("direction_friction", "friction depends on the direction of slip",
                   [Param("fx.dir_asym", 0.0, -0.3, 0.3)]),
         RigEffect("position_friction", "friction and pad force vary once per revolution "

@@ -114,7 +114,8 @@ class FrictionParams(CParams):
     the rig, bit radius x weight on bit on a drill string).
 
     Attributes:
-        law: ``ss_fric_law``: coulomb, viscous, stribeck, piecewise or lugre.
+        law: ``ss_fric_law``: coulomb, viscous, stribeck, piecewise, lugre or
+            elastoplastic.
         n_points: piecewise: points used, 2..SS_PWL_MAX.
         mu_s: static coefficient, -.
         mu_c: kinetic (Coulomb) coefficient, -.

@@ -66,12 +66,17 @@ def test_an_effect_outside_the_library_is_not_attributed() -> None:
     assert d.base_gap_holdout > 3 * d.noise_floor
 
 
-def test_a_model_that_is_not_ours() -> None:
+def _thermal_example():
     spec = importlib.util.spec_from_file_location("thermal_gap",
                                                   ROOT / "docs" / "examples" / "thermal_gap.py")
     ex = importlib.util.module_from_spec(spec)
     sys.modules["thermal_gap"] = ex          # dataclasses look their module up
     spec.loader.exec_module(ex)
+    return ex
+
+
+def test_a_model_that_is_not_ours() -> None:
+    ex = _thermal_example()
     d = G.diagnose(ex.Block(), ex.make_runs(delay_s=20.0), ex.CANDIDATES)
     assert d.explanation == ["sensor_delay"]
     assert d.candidates[0].effect_values["delay_s"] == pytest.approx(20.0, abs=0.5)
@@ -82,6 +87,20 @@ def test_a_model_that_is_not_ours() -> None:
     # and with an honest sensor there is nothing to explain
     d0 = G.diagnose(ex.Block(), ex.make_runs(delay_s=0.0), ex.CANDIDATES)
     assert d0.verdict == "no significant gap", d0.summary()
+
+
+def test_candidates_and_pairs_fitted_in_parallel_equal_the_serial_fits() -> None:
+    ex = _thermal_example()
+    model, runs = ex.Block(), ex.make_runs(delay_s=20.0)
+    train, hold = G.split(runs)
+    base_fit = G.fit(model, train)
+    ctx = (model, base_fit, train, hold, G.score(model, base_fit.values, hold))
+    effects = list(ex.CANDIDATES) + [G._Pair(ex.CANDIDATES[0], ex.CANDIDATES[1])]
+    serial = G._fit_effects(effects, ctx, 1, None)
+    parallel = G._fit_effects(effects, ctx, 2, None)
+    assert [r.name for r, _ in parallel] == [e.name for e in effects]
+    for (a, _), (b, _) in zip(serial, parallel, strict=True):
+        assert a.fit.values == b.fit.values and a.shrink == b.shrink
 
 
 def _record(path: Path, run, servo_cmd_force: np.ndarray, plan) -> None:

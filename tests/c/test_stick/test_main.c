@@ -224,6 +224,71 @@ void test_encoder_count_quantises_the_angle(void)
     TEST_ASSERT_EQUAL_INT32(100000L * 2048L + 7L, ss_model_encoder_count(m, 0, 2048));
 }
 
+/* One inertia on an elasto-plastic contact (Stribeck curve, mu_s 0.5),
+ * torque drive: rN = 1 N m, contact stiffness rN sigma0 = 200 N m/rad. */
+static void contact_body(ss_model *m)
+{
+    ss_chain_params c;
+    ss_sim_settings s;
+    ss_fault f;
+    uint8_t j;
+    for (j = 0; j < SS_MAX_DOF; j++)
+        c.J[j] = c.k[j] = c.c[j] = c.b[j] = c.tc[j] = 0;
+    c.n = 1;
+    c.drive = SS_DRIVE_TORQUE;
+    c.J[0] = 0.01f;
+    c.r_eff = R_EFF;
+    c.normal_max = 100;
+    c.w_max = 100;
+    ss_fric_defaults(&c.fric, SS_FRIC_ELASTOPLASTIC);
+    c.fric.sigma0 = 200.0f;
+    c.fric.sigma1 = 0.5f;
+    ss_sim_defaults(&s);
+    s.h = 1e-4f;
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(m, &c, &s, &f));
+}
+
+static void test_elastoplastic_contact_is_a_spring_below_the_static_limit(void)
+{
+    ss_model *m = &g_model;
+    ss_fault f;
+    contact_body(m);
+    /* 60 % of the static limit: held by the contact's spring, deflected T / k */
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0.3f, NORMAL, &f));
+    ss_model_run(m, 20000);
+    TEST_ASSERT_FLOAT_WITHIN(1e-4f, 0.0f, m->x[SS_X_W(m, 0)]);
+    TEST_ASSERT_FLOAT_WITHIN(0.01f * 1.5e-3f, 1.5e-3f, ss_model_angle(m, 0));
+    /* elastic: unloaded, it springs back to where it started */
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0.0f, NORMAL, &f));
+    ss_model_run(m, 20000);
+    TEST_ASSERT_FLOAT_WITHIN(0.02f * 1.5e-3f, 0.0f, ss_model_angle(m, 0)); /* float's rounding */
+}
+
+static void test_elastoplastic_contact_breaks_away_at_the_static_limit_and_keeps_the_slip(void)
+{
+    ss_model *m = &g_model;
+    ss_fault f;
+    const float t_static = R_EFF * NORMAL * 0.5f; /* rN mu_s */
+    uint8_t k;
+    contact_body(m);
+    for (k = 1; k <= 100; k++) { /* loaded slowly: a step would overshoot into sliding */
+        TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0.95f * t_static * k / 100, NORMAL, &f));
+        ss_model_run(m, 100);
+    }
+    ss_model_run(m, 20000);
+    TEST_ASSERT_FLOAT_WITHIN(1e-4f, 0.0f, m->x[SS_X_W(m, 0)]);
+    TEST_ASSERT_TRUE(ss_model_angle(m, 0) < 0.5f / 200.0f); /* within the elastic range */
+    contact_body(m);
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 1.1f * t_static, NORMAL, &f));
+    ss_model_run(m, 5000);
+    TEST_ASSERT_TRUE(m->x[SS_X_W(m, 0)] > 0.5f); /* sliding, and the curve weakens */
+    /* unloaded after sliding: it stops, but the slip is plastic and stays */
+    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0.0f, NORMAL, &f));
+    ss_model_run(m, 30000);
+    TEST_ASSERT_FLOAT_WITHIN(1e-4f, 0.0f, m->x[SS_X_W(m, 0)]);
+    TEST_ASSERT_TRUE(ss_model_angle(m, 0) > 0.1f);
+}
+
 int main(void)
 {
     UNITY_BEGIN();
@@ -235,5 +300,7 @@ int main(void)
     RUN_TEST(test_friction_power_never_positive_in_stick_slip);
     RUN_TEST(test_tanh_and_lugre_variants_brake_in_both_integrators);
     RUN_TEST(test_encoder_count_quantises_the_angle);
+    RUN_TEST(test_elastoplastic_contact_is_a_spring_below_the_static_limit);
+    RUN_TEST(test_elastoplastic_contact_breaks_away_at_the_static_limit_and_keeps_the_slip);
     return UNITY_END();
 }
