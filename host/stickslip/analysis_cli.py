@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,13 +21,13 @@ from typing import Any
 import numpy as np
 
 from . import analysis, analysis_plots
+from .cli_common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, error
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 NPZ_KEYS = ("t", "w", "phi", "w_last")
 
 
 def _err(cmd: str, msg: str) -> None:
-    print(f"stickslip: {cmd}: {msg}", file=sys.stderr)
+    error(msg, cmd)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

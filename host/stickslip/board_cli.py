@@ -18,15 +18,12 @@ import numpy as np
 
 from . import experiment as X
 from . import protocol as P
+from .cli_common import EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, error
 from .link import LinkError
 from .recorder import Recorder
 from .rig import TELEMETRY_UNITS, FirmwareError, ProtocolError, ProtocolVersionError, Rig
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-
-
-def _err(msg: str) -> None:
-    print(f"stickslip: {msg}", file=sys.stderr)
+_err = error
 
 
 def run_command(args: argparse.Namespace) -> int:

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
+from .cli_common import EXIT_USAGE, error
 from .sim import DS2Params, DSNParams, Model, ParameterError, RigParams, SimSettings
 
 RPM = np.pi / 30  # rad/s per RPM
@@ -191,8 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = simulate(args)
     except ParameterError as e:
-        print(f"stickslip: {e}", file=sys.stderr)
-        return 2
+        error(str(e))
+        return EXIT_USAGE
     for k in ("mean_speed_rad_s", "severity", "stick_fraction", "period_s", "amplitude_rad_s"):
         print(f"{k:18} {result[k]:.4g}")
     print(f"wrote {args.out.with_suffix('.png')}, .npz, .json")

@@ -11,19 +11,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 from . import estimate as E
 from . import recorder
+from .cli_common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, error_for
 from .sim import RigParams
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
-
-
-def _err(msg: str) -> None:
-    print(f"stickslip: estimate: {msg}", file=sys.stderr)
+_err = error_for("estimate")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

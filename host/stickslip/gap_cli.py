@@ -26,12 +26,9 @@ from . import gap_io
 from . import gap_report
 from . import gap_rig as GR
 from . import recorder
+from .cli_common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, error_for
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
-
-
-def _err(msg: str) -> None:
-    print(f"stickslip: diagnose: {msg}", file=sys.stderr)
+_err = error_for("diagnose")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

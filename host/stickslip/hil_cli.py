@@ -9,7 +9,8 @@ from pathlib import Path
 from . import experiment as X
 from . import hil as H
 from . import hil_report
-from .board_cli import EXIT_FAIL, EXIT_OK, EXIT_USAGE, _board_errors, _err, _need_board, board_port
+from .board_cli import _board_errors, _err, _need_board, board_port
+from .cli_common import EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from .rig import Rig
 from .simboard import REPO
 
@@ -77,4 +78,4 @@ def run_command(args: argparse.Namespace) -> int:
         return command(args)
     except KeyboardInterrupt:
         _err("interrupted")
-        return 130
+        return EXIT_INTERRUPTED

@@ -15,23 +15,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import metrics
+from .cli_common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, error_for
 from .recorder import Recording, load
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 STICK_WINDOW_S = 0.02
 SETTLE_AFTER_STEP_S = 4.0
 RPM = np.pi / 30
 
 
-def _err(msg: str) -> None:
-    print(f"stickslip: plot: {msg}", file=sys.stderr)
+_err = error_for("plot")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -131,7 +129,7 @@ def plot(rec: Recording, a: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     t, w_m, w_r = a["t"], rec["w_motor"], rec["w_rotor"]
-    m, lc = a["metrics"], a["lc"]
+    m = a["metrics"]
     fig, (ax1, ax3, ax2) = plt.subplots(1, 3, figsize=(16, 4.8),
                                         gridspec_kw={"width_ratios": [2, 1.3, 1]})
     ax1.plot(t, w_m, lw=0.7, color="C0", label="motor (encoder 1)")

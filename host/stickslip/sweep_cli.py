@@ -24,7 +24,8 @@ from . import board_cli
 from . import experiment as X
 from . import recorder, recording_plot
 from . import sweep as S
-from .board_cli import EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, _err
+from .board_cli import _err
+from .cli_common import EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from .rig import Rig, unwrap_u32
 
 DUTY_Q15 = 32767.0  # fw_telemetry.duty: q15

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,8 +24,8 @@ import numpy as np
 from . import analysis_plots as AP
 from . import sweep as S
 from .analysis import DEFAULT_SEVERITY_LIMIT
+from .cli_common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, error
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 #: Up and down in the same regime but this far apart in severity: reported too.
 HYSTERESIS_SEVERITY = 0.25
 LABELS = {"speed_rpm": ("motor speed [RPM]", "surface speed [RPM]"),
@@ -174,8 +173,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def command(args: argparse.Namespace) -> int:
     if not (args.results / S.INDEX).exists():
-        print(f"stickslip: sweep-plot: {args.results}: no {S.INDEX} (not a sweep's results "
-              "directory; run `stickslip sweep` first)", file=sys.stderr)
+        error(f"{args.results}: no {S.INDEX} (not a sweep's results directory; run "
+              "`stickslip sweep` first)", "sweep-plot")
         return EXIT_USAGE
     fig_dir = args.out or args.results / "figures"
     try:
@@ -183,7 +182,7 @@ def command(args: argparse.Namespace) -> int:
         (fig_dir / "summary.json").parent.mkdir(parents=True, exist_ok=True)
         (fig_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     except OSError as e:
-        print(f"stickslip: sweep-plot: cannot write {fig_dir}: {e}", file=sys.stderr)
+        error(f"cannot write {fig_dir}: {e}", "sweep-plot")
         return EXIT_FAIL
     for ent in summary["lines"]:
         parts = [f"{k} {v}" for k, v in ent.items() if k != "fixed"]

@@ -4,6 +4,7 @@ from the preprocessed header, defaults come from the C defaults functions."""
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -133,7 +134,11 @@ def test_build_is_current(precision: str) -> None:
     assert _binding.build_is_current(b.ffi, b.lib) in (True, None)
 
 
-def test_stale_build_warns(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_stale_build_warns_once_per_process(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(_build_sim, "source_hash", lambda *a: "not the built sources")
+    monkeypatch.setattr(_binding, "_CHECKED", set())
     with pytest.warns(RuntimeWarning, match="older sim_c sources"):
         _binding.load("double")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _binding.load("double")        # models are built often: the sources are hashed once
