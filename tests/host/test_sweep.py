@@ -306,3 +306,19 @@ force_n = [3.0, 20.0]
         assert abs(p["drive_mean_rpm"] - 55.0) < 1.5
     meta, arrays = S.load_point(out / S.POINTS_DIR / "L000-B00-P0001.npz")
     assert arrays["t"].size == 750 and arrays["stuck"].any()
+
+
+def test_every_sweep_file_in_experiments_loads_and_the_limit_cycles_sweep_says_what_readme_quotes(
+        tmp_path: Path) -> None:
+    """The repository's sweep files are valid; the README's rig limit-cycle row is the
+    diagonal of experiments/sweep_rig_limit_cycles.toml."""
+    exp = Path(__file__).resolve().parents[2] / "experiments"
+    files = sorted(exp.glob("sweep_*.toml"))
+    assert len(files) >= 7
+    for f in files:
+        S.load(f)
+    assert cli.main(["sweep", str(exp / "sweep_rig_limit_cycles.toml"), "--host",
+                     "--out", str(tmp_path)]) == 0
+    sev = {(p["speed_rpm"], p["force_n"]): p["severity"] for p in S.load_index(tmp_path)["points"]}
+    assert sev[(54.5, 4.5)] < 0.1                         # steady rotation
+    assert sev[(84.0, 15.0)] > 1.0 and sev[(122.0, 25.0)] > 1.0   # stick-slip cycles
