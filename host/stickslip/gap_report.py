@@ -18,8 +18,8 @@ from . import gap_plots, gap_where, metrics
 
 
 def _where_runs(model: G.GapModel, values: dict[str, float], runs: Sequence[G.GapRun]
-                ) -> list[gap_where.GapRun]:
-    return [gap_where.GapRun(r.name, r.rate_hz, r.outputs, model.simulate(values, r), r.inputs,
+                ) -> list[gap_where.Comparison]:
+    return [gap_where.Comparison(r.name, r.rate_hz, r.outputs, model.simulate(values, r), r.inputs,
                              r.setpoint) for r in runs]
 
 

@@ -23,7 +23,7 @@ unit in RMS values, shares and correlations are dimensionless.
 
 Example::
 
-    rep = localize([GapRun("r1", 1000.0, measured, simulated, inputs)])
+    rep = localize([Comparison("r1", 1000.0, measured, simulated, inputs)])
     print("\\n".join(rep.summary()))
     json.dumps(rep.as_dict())
 """
@@ -47,7 +47,7 @@ __all__ = [
     "BandGap",
     "Coherence",
     "CrossCorrelation",
-    "GapRun",
+    "Comparison",
     "LagPeak",
     "OncePerRev",
     "RegimeGap",
@@ -71,8 +71,9 @@ DEFAULT_BANDS_HZ = ((0.0, 1.0), (1.0, 3.0), (3.0, 10.0), (10.0, 30.0), (30.0, 10
 
 
 @dataclass(frozen=True)
-class GapRun:
-    """One recording and its simulation (any object with these attributes works).
+class Comparison:
+    """One run measured and simulated, the unit of the where-analysis (any object
+    with these attributes works; :class:`stickslip.gap.GapRun` is the run alone).
 
     Attributes:
         name: run label.
@@ -625,7 +626,7 @@ def _concentrated(energy: np.ndarray, time: np.ndarray, min_time: float,
 
 
 def localize(
-    runs: Sequence[GapRun],
+    runs: Sequence[Comparison],
     *,
     transition_s: float = 0.02,
     steady_window_s: float = 0.5,
@@ -642,7 +643,7 @@ def localize(
     """Localize the residual measured - simulated of ``runs`` (see the module doc).
 
     Args:
-        runs: GapRun-like objects sharing one rate_hz and the same signal keys.
+        runs: Comparison-like objects sharing one rate_hz and the same signal keys.
         transition_s, steady_window_s, steady_rtol: regime definitions (regime_masks).
         bands_hz: [low, high) bands, Hz, clipped at Nyquist.
         resolution_hz: Welch bin spacing (one grid for all runs, so spectra pool).

@@ -5,7 +5,6 @@ a rig simulation (stick-slip at duty 0.3 / 10 N) is the "simulation", the
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -13,7 +12,7 @@ from scipy.signal import lfilter
 
 from stickslip.gap_plots import gap_map
 from stickslip.gap_where import (
-    GapRun,
+    Comparison,
     lag_peak,
     localize,
     once_per_rev_amplitude,
@@ -45,15 +44,15 @@ def base() -> dict[str, np.ndarray]:
 
 
 def make_run(sim: dict[str, np.ndarray], extra: dict[str, np.ndarray], seed: int = 1,
-             noise: float = 0.01, name: str = "r", setpoint: dict | None = None) -> GapRun:
+             noise: float = 0.01, name: str = "r", setpoint: dict | None = None) -> Comparison:
     """measured = simulated + white sensor noise + ``extra`` residual per signal."""
     rng = np.random.default_rng(seed)
     simulated = {k: sim[k] for k in ("w_motor", "w_rotor1")}
     measured = {k: v + noise * rng.standard_normal(v.size) + extra.get(k, 0.0)
                 for k, v in simulated.items()}
-    return GapRun(name, RATE, measured, simulated,
-                  {"duty": sim["duty"], "force_cmd": sim["force_cmd"]},
-                  setpoint or {"duty": 0.3, "normal_N": 10.0})
+    return Comparison(name, RATE, measured, simulated,
+                      {"duty": sim["duty"], "force_cmd": sim["force_cmd"]},
+                      setpoint or {"duty": 0.3, "normal_N": 10.0})
 
 
 def slip_onsets(w: np.ndarray) -> np.ndarray:
@@ -110,7 +109,7 @@ def test_overall_gap_nrmse_and_nan_start(base):
     meas["w_motor"][:300] = np.nan
     sim = {k: v.copy() for k, v in run.simulated.items()}
     sim["w_rotor1"][:150] = np.nan
-    rep = localize([GapRun("nan", RATE, meas, sim, run.inputs)])
+    rep = localize([Comparison("nan", RATE, meas, sim, run.inputs)])
     for name in rep.signals:
         ok = np.isfinite(meas[name]) & np.isfinite(sim[name])
         want = 0.2 / np.std(meas[name][ok])
@@ -257,18 +256,16 @@ def test_per_run_setpoint_and_gap_map(base, tmp_path):
     assert out.exists() and out.stat().st_size > 20_000
 
 
-def test_speed_10_runs_60_s():
-    """10 runs x 60 s at 1 kHz, three signals, two inputs: well under 5 s."""
+def test_localize_takes_10_runs_of_60_s():
+    """10 runs x 60 s at 1 kHz, three signals, two inputs: the bench's size (its
+    time is measured in tools/bench/gap_bench.py, not asserted here)."""
     rng = np.random.default_rng(0)
     n = 60_000
     runs = []
     for k in range(10):
         sim = {s: np.abs(np.cumsum(rng.standard_normal(n))) * 0.01 for s in ("a", "b", "w_rotor1")}
-        runs.append(GapRun(f"r{k}", RATE, {s: v + 0.01 * rng.standard_normal(n)
-                                           for s, v in sim.items()}, sim,
-                           {"u1": rng.standard_normal(n), "u2": rng.standard_normal(n)}))
-    t0 = time.perf_counter()
+        meas = {s: v + 0.01 * rng.standard_normal(n) for s, v in sim.items()}
+        runs.append(Comparison(f"r{k}", RATE, meas, sim,
+                               {"u1": rng.standard_normal(n), "u2": rng.standard_normal(n)}))
     rep = localize(runs)
-    elapsed = time.perf_counter() - t0
     assert len(rep.runs) == 10
-    assert elapsed < 5.0, elapsed
