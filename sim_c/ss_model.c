@@ -268,6 +268,7 @@ int ss_model_init(ss_model *m, const ss_chain_params *p, const ss_sim_settings *
     m->normal_max = p->normal_max;
     m->w_max = p->w_max;
     m->play_half = 0;
+    m->play_on = 0;
     m->u = 0;
     m->normal = 0;
     m->rN = 0;
@@ -299,6 +300,7 @@ int ss_model_set_play(ss_model *m, ss_real play, ss_fault *fault)
     SS_CHECK(fault, m->n, 2, SS_MAX_DOF, SS_E_DOF, SS_F_CHAIN_N, 0);
     SS_CHECK(fault, play, 0, SS_PLAY_MAX, SS_E_GEOMETRY, SS_F_INPUT_PLAY, 1);
     m->play_half = SS_R(0.5) * play;
+    m->play_on = (play != 0);
     return SS_OK;
 }
 
@@ -361,7 +363,7 @@ static ss_real bearing_coulomb(const ss_model *m, uint8_t j, ss_real w)
 /* Twist of spring j that strains it: beyond spring 1's free play. */
 static ss_real strained_twist(const ss_model *m, uint8_t j, ss_real phi)
 {
-    if (j != 1 || m->play_half == 0)
+    if (j != 1 || !m->play_on)
         return phi;
     if (phi > m->play_half)
         return phi - m->play_half;
@@ -370,12 +372,21 @@ static ss_real strained_twist(const ss_model *m, uint8_t j, ss_real phi)
     return 0;
 }
 
-/* Torque of spring j at twist phi and twist rate d: nothing within the play. */
-static ss_real spring_law(const ss_model *m, uint8_t j, ss_real phi, ss_real d)
+/* Spring 1 with free play: nothing within the play. */
+static ss_real play_torque(const ss_model *m, ss_real phi, ss_real d)
 {
-    if (j == 1 && m->play_half != 0 && !SS_ABS_GT(phi, m->play_half))
+    if (!SS_ABS_GT(phi, m->play_half))
         return 0;
-    return m->k[j] * strained_twist(m, j, phi) + m->c[j] * d;
+    return m->k[1] * strained_twist(m, 1, phi) + m->c[1] * d;
+}
+
+/* Torque of spring j at twist phi and twist rate d. The hot path: without play
+ * it costs a byte compare over the plain spring. */
+static inline ss_real spring_law(const ss_model *m, uint8_t j, ss_real phi, ss_real d)
+{
+    if (j == 1 && m->play_on)
+        return play_torque(m, phi, d);
+    return m->k[j] * phi + m->c[j] * d;
 }
 
 /* Torque of spring j on inertia j (positive forward). */

@@ -97,6 +97,7 @@ typedef struct {
     ss_real pi_kp, pi_ki, pi_tmax;
     ss_real r_eff, normal_max, w_max;
     ss_real play_half; /* half the free play of spring 1, rad (0: none) */
+    uint8_t play_on;   /* play_half != 0 */
     ss_fric fric;
     /* inputs */
     ss_real u;      /* drive input (see ss_drive_kind) */
