@@ -23,6 +23,9 @@ typedef enum {
                                  (a reset integrator, Haessig & Friedland 1991) */
 } ss_fric_law;
 
+/* Laws with a contact (bristle) state in the model instead of the stick switch. */
+#define SS_FRIC_HAS_STATE(law) ((law) >= SS_FRIC_LUGRE)
+
 typedef struct {
     uint8_t law;               /* ss_fric_law */
     uint8_t n_points;          /* piecewise: points used, 2..SS_PWL_MAX */

@@ -96,7 +96,7 @@ static ss_real damping_bound(const ss_chain_params *p, const ss_sim_settings *s)
     if (p->fric.law == SS_FRIC_PIECEWISE)
         mu_peak = p->fric.pw_mu[0];
     fric_d = rN * p->fric.mu_v;
-    if (p->fric.law >= SS_FRIC_LUGRE) /* a contact state: LuGre, elasto-plastic */
+    if (SS_FRIC_HAS_STATE(p->fric.law))
         fric_d += rN * p->fric.sigma1;
     else if (s->stick_mode == SS_STICK_TANH)
         fric_d += (rN * mu_peak + p->tc[n - 1]) / s->tanh_eps;
@@ -105,7 +105,7 @@ static ss_real damping_bound(const ss_chain_params *p, const ss_sim_settings *s)
         ss_real c_below = (j + 1 < n) ? p->c[j + 1] : 0;
         ss_real d = c_above + c_below + p->b[j];
         /* the friction body's Coulomb loss belongs to its stick switch */
-        if (j + 1 < n || s->stick_mode != SS_STICK_SWITCH || p->fric.law >= SS_FRIC_LUGRE)
+        if (j + 1 < n || s->stick_mode != SS_STICK_SWITCH || SS_FRIC_HAS_STATE(p->fric.law))
             d += p->tc[j] / s->w_eps;
         ss_real r;
         if (j == 0 && p->drive == SS_DRIVE_PI)
@@ -129,7 +129,7 @@ ss_real ss_chain_max_stable_step(const ss_chain_params *p, const ss_sim_settings
 {
     ss_real a[SS_MAX_DOF], e[SS_MAX_DOF], w2, gam, h;
     ss_real k_lugre = 0;
-    if (p->fric.law >= SS_FRIC_LUGRE)
+    if (SS_FRIC_HAS_STATE(p->fric.law))
         k_lugre = p->r_eff * p->normal_max * p->fric.sigma0;
     chain_matrix(p, k_lugre, a, e);
     w2 = eigenvalue(a, e, p->n, (uint8_t)(p->n - 1), gershgorin_max(a, e, p->n) * SS_R(1.001) +
@@ -240,8 +240,7 @@ int ss_model_init(ss_model *m, const ss_chain_params *p, const ss_sim_settings *
     m->n = p->n;
     m->drive = p->drive;
     m->integrator = s->integrator;
-    /* a contact state replaces the stick switch */
-    m->stick_mode = (p->fric.law >= SS_FRIC_LUGRE) ? SS_STICK_TANH : s->stick_mode;
+    m->stick_mode = SS_FRIC_HAS_STATE(p->fric.law) ? SS_STICK_TANH : s->stick_mode;
     m->w_eps = s->w_eps;
     m->tanh_eps = s->tanh_eps;
     for (j = 0; j < SS_MAX_DOF; j++) {
@@ -375,9 +374,8 @@ static ss_real strained_twist(const ss_model *m, uint8_t j, ss_real phi)
 /* Spring 1 with free play: nothing within the play. */
 static ss_real play_torque(const ss_model *m, ss_real phi, ss_real d)
 {
-    if (!SS_ABS_GT(phi, m->play_half))
-        return 0;
-    return m->k[1] * strained_twist(m, 1, phi) + m->c[1] * d;
+    ss_real s = strained_twist(m, 1, phi);
+    return (s == 0) ? 0 : m->k[1] * s + m->c[1] * d;
 }
 
 /* Torque of spring j at twist phi and twist rate d. The hot path: without play

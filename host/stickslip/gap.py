@@ -332,7 +332,7 @@ def _bootstrap(base: Score, cands: list[Score], names: list[str], rng: np.random
     return out, best
 
 
-def _with_effect(base: GapModel, base_fit: Fit, effect: Effect, train: Sequence[GapRun],
+def _with_effect(effect: Effect, base: GapModel, base_fit: Fit, train: Sequence[GapRun],
                  holdout: Sequence[GapRun], base_score: Score) -> tuple[CandidateResult, Score]:
     ext = effect.extend(base)
     eff_names = [p.name for p in effect.params()]
@@ -362,8 +362,7 @@ def _worker_init(*ctx: Any) -> None:
 
 
 def _worker_fit(effect: Effect) -> tuple[CandidateResult, Score]:
-    base, base_fit, train, hold, base_score = _WORKER
-    return _with_effect(base, base_fit, effect, train, hold, base_score)
+    return _with_effect(effect, *_WORKER)
 
 
 def _fit_effects(effects: list[Effect], ctx: tuple[Any, ...], jobs: int | None,
@@ -376,7 +375,7 @@ def _fit_effects(effects: list[Effect], ctx: tuple[Any, ...], jobs: int | None,
         for eff in effects:
             if progress:
                 progress(eff.name)
-            out.append(_with_effect(*ctx[:2], eff, *ctx[2:]))
+            out.append(_with_effect(eff, *ctx))
         return out
     # the runs go to each worker once (initializer), each task is one effect
     with cf.ProcessPoolExecutor(jobs, initializer=_worker_init, initargs=ctx) as ex:

@@ -15,6 +15,7 @@ limit and linkage against a first-order lag with a gain.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
@@ -22,7 +23,6 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import estimate as E
-from ._binding import load
 from .gap import GapRun, Param, SimulationRefused
 from .sim import Model, ParameterError, RigParams, SimSettings
 
@@ -84,9 +84,9 @@ class RigGapModel:
         if "contact_compliance" in fx:
             # the pad contact as an elasto-plastic spring and damper instead of
             # the stick switch (sim_c's SS_FRIC_ELASTOPLASTIC)
-            p.fric.law = load("double").lib.SS_FRIC_ELASTOPLASTIC
-            p.fric.sigma0 = 1.0 / fx["contact_compliance"]
-            p.fric.sigma1 = fx.get("contact_damping", 0.0)
+            p.fric = dataclasses.replace(p.fric, law="elastoplastic",
+                                         sigma0=1.0 / fx["contact_compliance"],
+                                         sigma1=fx.get("contact_damping", 0.0))
         rate = run.rate_hz
         duty = run.inputs["duty"]
         if "deadband" in fx or "v_loss" in fx:

@@ -16,13 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from host_helpers import write_recording
 
 from stickslip import cli
 from stickslip import gap as G
 from stickslip import gap_blind as B
 from stickslip import gap_rig as GR
-from stickslip.recorder import Recorder
-from stickslip import protocol as P
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -103,26 +102,6 @@ def test_candidates_and_pairs_fitted_in_parallel_equal_the_serial_fits() -> None
         assert a.fit.values == b.fit.values and a.shrink == b.shrink
 
 
-def _record(path: Path, run, servo_cmd_force: np.ndarray, plan) -> None:
-    rows = np.zeros(run.t.size, dtype=P.TELEMETRY_DTYPE)
-    rows["step"] = np.arange(rows.size) + 1
-    rows["t_us"] = np.round(run.t * 1e6).astype(np.uint32)
-    rows["count_motor"], rows["count_rotor"] = run.count_motor, run.count_rotor1
-    rows["force"] = run.force_n
-    rows["duty"] = np.round(run.duty * 32767).astype(np.int16)
-    rows["servo_us"] = np.round(run.servo_us).astype(np.uint16)
-    with Recorder(path, P.TELEMETRY_DTYPE, units={n: "-" for n in P.TELEMETRY_DTYPE.names},
-                  rate_hz=1000.0, params={"FORCE_GAIN": 0.05, "SERVO_MIN_US": 1000}) as rec:
-        row = 0
-        for dur, duty, force in plan:
-            rec.append(rows[row:row])
-            rec.event("setpoint", requested={"duty": duty, "force_n": force},
-                      applied={"duty": duty, "force_n": force})
-            n = int(dur * 1000)
-            rec.append(rows[row:row + n])
-            row += n
-
-
 def test_diagnose_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]
                                         ) -> None:
     from stickslip.virtual_rig import VirtualRig
@@ -137,7 +116,7 @@ def test_diagnose_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFi
         servo = np.concatenate([np.full(2000, vr.servo_us_for(f)) for _, _, f in plan])
         run = vr.run(np.round(duty * 32767) / 32767, servo)
         paths.append(tmp_path / f"rec{i}")
-        _record(paths[-1], run, vr.force_for(servo), plan)
+        write_recording(paths[-1], run, plan)
     out = tmp_path / "diag"
     assert cli.main(["diagnose", *map(str, paths), "--out", str(out)]) == 0
     doc = json.loads((out / "diagnosis.json").read_text())

@@ -13,14 +13,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from host_helpers import write_recording
 
 from stickslip import cli
 from stickslip import gap_blind as B
 from stickslip import gap_io as I
 from stickslip import gap_rig as GR
-from stickslip import protocol as P
 from stickslip import recorder
-from stickslip.recorder import Recorder
 from stickslip.virtual_rig import VirtualRig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,25 +39,7 @@ def _record(path: Path, plan: list[tuple[float, float, float]], seed: int) -> No
     n = [int(d * RATE) for d, _, _ in plan]
     duty = np.concatenate([np.full(k, u) for k, (_, u, _) in zip(n, plan)])
     servo = np.concatenate([np.full(k, vr.servo_us_for(f)) for k, (_, _, f) in zip(n, plan)])
-    run = vr.run(np.round(duty * 32767) / 32767, servo, RATE)
-    rows = np.zeros(run.t.size, dtype=P.TELEMETRY_DTYPE)
-    rows["step"] = np.arange(rows.size) + 1
-    rows["t_us"] = np.round(run.t * 1e6).astype(np.uint32)
-    rows["count_motor"], rows["count_rotor"] = run.count_motor, run.count_rotor1
-    rows["force"] = run.force_n
-    rows["duty"] = np.round(run.duty * 32767).astype(np.int16)
-    rows["servo_us"] = np.round(run.servo_us).astype(np.uint16)
-    with Recorder(path, P.TELEMETRY_DTYPE, units={c: "-" for c in P.TELEMETRY_DTYPE.names},
-                  rate_hz=RATE, params={"FORCE_GAIN": run.force_gain, "SERVO_MIN_US": 1000,
-                                        "CPR_MOTOR": run.cpr_motor,
-                                        "CPR_ROTOR": run.cpr_rotor1}) as rec:
-        row = 0
-        for k, (_, u, f) in zip(n, plan):
-            rec.append(rows[row:row])       # the event's row is the count so far
-            rec.event("setpoint", requested={"duty": u, "force_n": f},
-                      applied={"duty": u, "force_n": f})
-            rec.append(rows[row:row + k])
-            row += k
+    write_recording(path, vr.run(np.round(duty * 32767) / 32767, servo, RATE), plan)
 
 
 @pytest.fixture(scope="module")

@@ -66,16 +66,14 @@ static void test_symplectic_euler_global_error_is_first_order(void)
     TEST_ASSERT_DOUBLE_WITHIN(0.15, 1.0, p);
 }
 
-/* Two free inertias on one spring, undamped and frictionless. */
-static void test_symplectic_euler_energy_stays_bounded_over_1e5_steps(void)
+/* Two free inertias (1 and 0.5 kg m^2) on one undamped spring (50 N m/rad),
+ * frictionless, stepped at h; state zero. */
+static void two_free_inertias(ss_model *m, float h)
 {
     ss_chain_params c;
     ss_sim_settings s;
-    ss_model *m = &g_model;
     ss_fault f;
     uint8_t j;
-    uint32_t i;
-    float e0, dev_max = 0, first = 0, last = 0;
     for (j = 0; j < SS_MAX_DOF; j++)
         c.J[j] = c.k[j] = c.c[j] = c.b[j] = c.tc[j] = 0;
     c.n = 2;
@@ -88,8 +86,17 @@ static void test_symplectic_euler_energy_stays_bounded_over_1e5_steps(void)
     c.w_max = 100;
     ss_fric_defaults(&c.fric, SS_FRIC_COULOMB);
     ss_sim_defaults(&s);
-    s.h = 0.01f; /* h * omega_max = 0.12 */
+    s.h = h;
     TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(m, &c, &s, &f));
+}
+
+/* The two free inertias, given a twist and a speed. */
+static void test_symplectic_euler_energy_stays_bounded_over_1e5_steps(void)
+{
+    ss_model *m = &g_model;
+    uint32_t i;
+    float e0, dev_max = 0, first = 0, last = 0;
+    two_free_inertias(m, 0.01f); /* h * omega_max = 0.12 */
     m->x[SS_X_PHI(m, 1)] = 0.2f;
     m->x[SS_X_W(m, 0)] = 0.3f;
     e0 = ss_model_energy(m);
@@ -115,28 +122,13 @@ static void test_symplectic_euler_energy_stays_bounded_over_1e5_steps(void)
  * rattle's period is 2 play / v0 + 2 pi / omega, and energy is kept. */
 static void test_free_play_rattles_at_its_period_and_keeps_energy(void)
 {
-    ss_chain_params c;
-    ss_sim_settings s;
     ss_model *m = &g_model;
     ss_fault f;
-    uint8_t j, inside = 1;
+    uint8_t inside = 1;
     uint32_t i, entries = 0, first = 0, last = 0;
     const float play = 0.2f, v0 = 0.5f, h = 1e-4f;
     float omega, period, e0, dev_max = 0;
-    for (j = 0; j < SS_MAX_DOF; j++)
-        c.J[j] = c.k[j] = c.c[j] = c.b[j] = c.tc[j] = 0;
-    c.n = 2;
-    c.drive = SS_DRIVE_TORQUE;
-    c.J[0] = 1.0f;
-    c.J[1] = 0.5f;
-    c.k[1] = 50.0f;
-    c.r_eff = 0.1f;
-    c.normal_max = 0;
-    c.w_max = 100;
-    ss_fric_defaults(&c.fric, SS_FRIC_COULOMB);
-    ss_sim_defaults(&s);
-    s.h = h;
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_init(m, &c, &s, &f));
+    two_free_inertias(m, h);
     TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_play(m, play, &f));
     m->x[SS_X_W(m, 0)] = v0;
     e0 = ss_model_energy(m);

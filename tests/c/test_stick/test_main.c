@@ -17,24 +17,30 @@ void tearDown(void) {}
 #define TC 0.01f
 #define T_STATIC (R_EFF * NORMAL * MU_S + TC) /* 0.41 N m */
 
+/* One inertia of 0.01 kg m^2 with its pad (radius R_EFF, law), nothing else. */
+static void one_inertia(ss_chain_params *c, uint8_t drive, uint8_t law)
+{
+    uint8_t j;
+    for (j = 0; j < SS_MAX_DOF; j++)
+        c->J[j] = c->k[j] = c->c[j] = c->b[j] = c->tc[j] = 0;
+    c->n = 1;
+    c->drive = drive;
+    c->J[0] = 0.01f;
+    c->r_eff = R_EFF;
+    c->normal_max = 100;
+    c->w_max = 100;
+    ss_fric_defaults(&c->fric, law);
+}
+
 /* One inertia with a Coulomb pad; torque drive (n = 1) or spring to a driver. */
 static void body(ss_model *m, uint8_t drive, uint8_t integrator)
 {
     ss_chain_params c;
     ss_sim_settings s;
     ss_fault f;
-    uint8_t j;
-    for (j = 0; j < SS_MAX_DOF; j++)
-        c.J[j] = c.k[j] = c.c[j] = c.b[j] = c.tc[j] = 0;
-    c.n = 1;
-    c.drive = drive;
-    c.J[0] = 0.01f;
+    one_inertia(&c, drive, SS_FRIC_COULOMB);
     c.k[0] = 10.0f;
     c.tc[0] = TC;
-    c.r_eff = R_EFF;
-    c.normal_max = 100;
-    c.w_max = 100;
-    ss_fric_defaults(&c.fric, SS_FRIC_COULOMB);
     c.fric.mu_s = MU_S;
     c.fric.mu_c = MU_C;
     ss_sim_defaults(&s);
@@ -231,16 +237,7 @@ static void contact_body(ss_model *m)
     ss_chain_params c;
     ss_sim_settings s;
     ss_fault f;
-    uint8_t j;
-    for (j = 0; j < SS_MAX_DOF; j++)
-        c.J[j] = c.k[j] = c.c[j] = c.b[j] = c.tc[j] = 0;
-    c.n = 1;
-    c.drive = SS_DRIVE_TORQUE;
-    c.J[0] = 0.01f;
-    c.r_eff = R_EFF;
-    c.normal_max = 100;
-    c.w_max = 100;
-    ss_fric_defaults(&c.fric, SS_FRIC_ELASTOPLASTIC);
+    one_inertia(&c, SS_DRIVE_TORQUE, SS_FRIC_ELASTOPLASTIC);
     c.fric.sigma0 = 200.0f;
     c.fric.sigma1 = 0.5f;
     ss_sim_defaults(&s);
