@@ -154,9 +154,15 @@ ss_real ss_fric_elastoplastic(const ss_fric *f, ss_real w, ss_real z, ss_real *d
 {
     ss_real limit = ss_fric_curve(f, SS_FABS(w));
     ss_real t = f->sigma0 * z;
+    ss_real share = SS_FABS(t) < limit ? 1 - SS_FABS(t) / limit : 0;
+    uint8_t loading = t * w > 0;
     /* sliding: at the limit and still loading in the direction of z */
-    *dz = (SS_FABS(t) >= limit && t * w > 0) ? 0 : w;
-    return t + f->sigma1 * *dz + f->mu_v * w;
+    *dz = (share == 0 && loading) ? 0 : w;
+    /* the damping acts on the elastic part of the motion: all of it when
+     * unloading, a share that vanishes towards the limit when loading, so that
+     * a slip just inside the limit (rounding at the clamp, or a limit that rises
+     * as the slip slows) carries no viscous term */
+    return t + f->sigma1 * (loading ? share * w : w) + f->mu_v * w;
 }
 
 ss_real ss_fric_mu_formula(const ss_fric_params *p, ss_real w)

@@ -59,6 +59,7 @@ void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
                     uint8_t *stuck, ss_real *t_fric, int32_t *turns, uint32_t *steps);
 """ + FRIC_MOD_STRUCT + """int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const double *u,
                              const double *normal, const ss_host_fric_mod *fx, double dt_sample,
+                             const uint32_t *reset_k, const double *reset_x, uint32_t n_reset,
                              double *w, uint8_t *stuck, double *theta, double *twist);
 """
 
@@ -86,16 +87,47 @@ void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
  * state at the sample's start (all zero: the inputs as given):
  * a host-side way to try friction effects the chain does not have (the
  * diagnosis' candidates), at the sample rate. Also returns the last
- * inertia's unwrapped angle and every spring's twist (twist: n x m->n). */
+ * inertia's unwrapped angle and every spring's twist (twist: n x m->n).
+ * Resets (multiple shooting): before sample reset_k[i] (ascending) the state
+ * takes reset_x[4 i ..]: first and last inertia's speed, the twist between
+ * them (the last spring takes up the difference to the others' twists) and the
+ * last inertia's unwrapped angle; a NaN keeps that state. */
+static void reset_state(ss_model *m, const double *r)
+{
+    uint32_t j, last = m->n - 1u;
+    if (r[0] == r[0])
+        m->x[SS_X_W(m, 0)] = (ss_real)r[0];
+    if (r[1] == r[1])
+        m->x[SS_X_W(m, last)] = (ss_real)r[1];
+    if (r[2] == r[2] && last >= 1u) {
+        double rest = 0.0;
+        for (j = 1; j < last; j++)
+            rest += (double)m->x[SS_X_PHI(m, j)];
+        m->x[SS_X_PHI(m, last)] = (ss_real)(r[2] - rest);
+    }
+    if (r[3] == r[3]) {
+        double turns = floor(r[3] / 6.283185307179586);
+        m->turns = (int32_t)turns;
+        m->x[SS_X_THETA(m)] = (ss_real)(r[3] - 6.283185307179586 * turns);
+    }
+}
+
 int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const double *u,
                              const double *normal, const ss_host_fric_mod *fx, double dt_sample,
+                             const uint32_t *reset_k, const double *reset_x, uint32_t n_reset,
                              double *w, uint8_t *stuck, double *theta, double *twist)
 {
-    uint32_t k, j, last = m->n - 1u;
+    uint32_t k, j, last = m->n - 1u, next_reset = 0;
     double w_mem = fabs((double)m->x[m->n + last]);
     double a_mem = fx->mem_tau > 0.0 ? exp(-dt_sample / fx->mem_tau) : 0.0;
     for (k = 0; k < n; k++) {
-        double wl = (double)m->x[m->n + last];
+        double wl;
+        while (next_reset < n_reset && reset_k[next_reset] <= k) {
+            if (reset_k[next_reset] == k)
+                reset_state(m, reset_x + 4u * next_reset);
+            next_reset++;
+        }
+        wl = (double)m->x[m->n + last];
         double th = (double)m->x[2u * m->n + 3u] + 6.283185307179586 * (double)m->turns;
         double c = cos(th - fx->pos_phase);
         double f = 1.0 + fx->pos_amp * c + fx->drift_rate * (double)k * dt_sample;

@@ -6,7 +6,10 @@ that follow the two small protocols below.
 
 * :class:`GapModel`: named, bounded parameters; ``simulate(values, run)``
   returns the model's outputs at the run's samples (same names as the run's
-  measured outputs).
+  measured outputs); optionally ``predict(values, run)``, the outputs
+  restarted from measured states, which fits then minimise (self-excited
+  oscillations drift in phase in a free run) and held-out runs are scored on
+  (:func:`compared_outputs`).
 * :class:`Effect`: a candidate; its own bounded parameters;
   ``extend(model)`` returns the model with the effect added (its parameters
   appended), and optionally ``signature(run, residual)`` evidence.
@@ -130,11 +133,20 @@ def _scales(runs: Sequence[GapRun], outputs: Sequence[str]) -> dict[str, float]:
     return out
 
 
+def compared_outputs(model: GapModel
+                     ) -> Callable[[dict[str, float], GapRun], dict[str, np.ndarray]]:
+    """What fits minimise and held-out runs are scored on: the model's
+    ``predict`` (e.g. restarted from measured states, multiple shooting) when it
+    has one, else its free run ``simulate``."""
+    return getattr(model, "predict", model.simulate)
+
+
 def residuals(model: GapModel, values: dict[str, float], runs: Sequence[GapRun],
               scales: dict[str, float]) -> np.ndarray:
     out = []
+    sim_of = compared_outputs(model)
     for r in runs:
-        sim = model.simulate(values, r)
+        sim = sim_of(values, r)
         for o in model.outputs:
             d = (r.outputs[o] - sim[o]) / scales[o]
             out.append(d[np.isfinite(d)])
@@ -214,8 +226,9 @@ class Score:
 
 def score(model: GapModel, values: dict[str, float], runs: Sequence[GapRun]) -> Score:
     per, en = {}, {}
+    sim_of = compared_outputs(model)
     for r in runs:
-        sim = model.simulate(values, r)
+        sim = sim_of(values, r)
         per[r.name], en[r.name] = {}, {}
         for o in model.outputs:
             y, e = r.outputs[o], r.outputs[o] - sim[o]
@@ -422,7 +435,8 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     results = [results[i] for i in order]
     scores = [scores[i] for i in order]
     if signatures is not None:
-        base_res = {r.name: {o: r.outputs[o] - v for o, v in base.simulate(base_fit.values, r).items()}
+        base_res = {r.name: {o: r.outputs[o] - v
+                             for o, v in compared_outputs(base)(base_fit.values, r).items()}
                     for r in hold}
         for c in results[:3]:
             c.evidence = {r.name: signatures(c.name, r, base_res[r.name]) for r in hold}
@@ -489,5 +503,5 @@ class _Pair:
 
 
 __all__ = ["CandidateResult", "Diagnosis", "Effect", "Fit", "GapModel", "GapRun", "Param",
-           "Score", "SimulationRefused", "diagnose", "fit", "noise_floor", "residuals", "score",
-           "split"]
+           "Score", "SimulationRefused", "diagnose", "fit", "compared_outputs", "noise_floor",
+           "residuals", "score", "split"]

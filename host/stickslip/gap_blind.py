@@ -17,12 +17,18 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from . import estimate as E
 from . import gap as G
 from . import gap_rig as GR
+from .sim import RigParams
 from .virtual_rig import VirtualRig
 
 RATE = 1000.0
 NOISE = "[sensor]\nenabled = true\ntau = 0\nnoise_v = 0.02\nseed = {seed}\n"
+#: The true rig of a case differs from the model's nominal: each of the base
+#: fit's parameters by a random factor within 1 -+ PERTURB (a model is never
+#: exactly its rig; the base fit has to find them).
+PERTURB = 0.15
 
 #: plant effect -> (the candidate that names it, magnitude sampler -> INI body)
 EFFECTS: dict[str, tuple[str, Callable[[np.random.Generator], str]]] = {
@@ -61,17 +67,27 @@ class Case:
     runs: list[G.GapRun]
     library: list[str]        # candidates offered to the diagnoser
     setpoints: list[list[tuple[float, float, float]]] = field(default_factory=list)
+    rig: RigParams = field(default_factory=RigParams)    # the true rig
 
 
-def make_runs(effects_ini: str, seed: int, *, n_runs: int = 5, segments: int = 3,
-              segment_s: float = 2.0) -> tuple[list[G.GapRun], list[list[tuple]]]:
-    """Virtual-rig runs at random set-points (``segments`` per run: duty
-    0.25..0.8 at 1..12 N, alternating with duty 0.25..0.4 at 8..14 N), each with
-    its own sensor-noise seed."""
+def true_rig(g: np.random.Generator, perturb: float = PERTURB) -> RigParams:
+    """The nominal rig with each base-fit parameter scaled by U(1 -+ perturb)."""
+    nominal = RigParams()
+    return E.with_params(nominal, {n: E.get_param(nominal, n) * float(g.uniform(1 - perturb,
+                                                                                 1 + perturb))
+                                   for n in GR.BASE_FIT})
+
+
+def make_runs(effects_ini: str, seed: int, *, rig: RigParams | None = None, n_runs: int = 5,
+              segments: int = 3, segment_s: float = 2.0
+              ) -> tuple[list[G.GapRun], list[list[tuple]]]:
+    """Virtual-rig runs of the true ``rig`` (default: the nominal) at random
+    set-points (``segments`` per run: duty 0.25..0.8 at 1..12 N, alternating
+    with duty 0.25..0.4 at 8..14 N), each with its own sensor-noise seed."""
     g = np.random.default_rng(seed)
     runs, plans = [], []
     for i in range(n_runs):
-        vr = VirtualRig(effects=NOISE.format(seed=seed * 100 + i + 1) + effects_ini)
+        vr = VirtualRig(rig, effects=NOISE.format(seed=seed * 100 + i + 1) + effects_ini)
         # every other segment in the stick-slip region (low duty, high force), where
         # friction shapes the motion; the others anywhere
         plan = [(segment_s, float(g.uniform(0.25, 0.4)), float(g.uniform(8.0, 14.0))) if j % 2
@@ -90,6 +106,7 @@ def make_case(seed: int, kind: str, effect: str | None = None) -> Case:
     """A case of ``kind`` ("effect" needs ``effect``; "outside": ``effect``'s
     candidate is left out of the library)."""
     g = np.random.default_rng(10_000 + seed)
+    rig = true_rig(np.random.default_rng(20_000 + seed))
     names = [e.name for e in GR.library()]
     if kind == "none":
         ini, expected = "", None
@@ -101,8 +118,8 @@ def make_case(seed: int, kind: str, effect: str | None = None) -> Case:
         expected = cand if kind == "effect" else None
         if kind == "outside":
             names = [n for n in names if n != cand]
-    runs, plans = make_runs(ini, seed)
-    return Case(seed, kind, effect, expected, ini, runs, names, plans)
+    runs, plans = make_runs(ini, seed, rig=rig)
+    return Case(seed, kind, effect, expected, ini, runs, names, plans, rig)
 
 
 def standard_cases(n_effect_rounds: int = 3, n_none: int = 4, n_outside: int = 4
@@ -176,6 +193,9 @@ def score(results: Sequence[CaseResult]) -> dict[str, Any]:
         "effect_cases_detectable": len(eff), "none_cases": sum(r.kind == "none" for r in results),
         "outside_cases": sum(r.kind == "outside" for r in results),
         "top1_accuracy": float(np.mean([r.correct for r in eff])) if eff else math.nan,
+        # the same over every effect case, an effect below the noise counting as a miss
+        "top1_accuracy_all": float(np.mean([r.correct for r in eff + hidden]))
+        if eff or hidden else math.nan,
         "false_attribution_rate": float(np.mean([not r.correct for r in neg])) if neg
         else math.nan,
         "median_shrink": float(np.median(shrinks)) if shrinks else math.nan,
@@ -203,5 +223,5 @@ def run_all(specs: Sequence[tuple[int, str, str | None]], jobs: int | None = Non
         return list(ex.map(run_case, specs))
 
 
-__all__ = ["EFFECTS", "Case", "CaseResult", "make_case", "make_runs", "run_all", "run_case",
-           "score", "standard_cases"]
+__all__ = ["EFFECTS", "PERTURB", "Case", "CaseResult", "make_case", "make_runs", "run_all",
+           "run_case", "score", "standard_cases", "true_rig"]

@@ -137,8 +137,10 @@ def command(args: argparse.Namespace) -> int:
         for r in res:
             print(f"{'ok  ' if r.correct else 'MISS'} {r.kind:7} {str(r.effect):13} -> "
                   f"{r.verdict}: {', '.join(r.explanation) or '-'}")
-        print(f"top-1 accuracy {100 * sc['top1_accuracy']:.0f} %, false attribution "
-              f"{100 * sc['false_attribution_rate']:.0f} %, median shrink "
+        print(f"top-1 accuracy {100 * sc['top1_accuracy']:.0f} % over the "
+              f"{sc['effect_cases_detectable']} effect cases with a gap above the noise "
+              f"({100 * sc['top1_accuracy_all']:.0f} % over all {sc['effect_cases']}), false "
+              f"attribution {100 * sc['false_attribution_rate']:.0f} %, median shrink "
               f"{100 * sc['median_shrink']:.0f} % over {sc['cases']} cases")
         try:
             args.out.mkdir(parents=True, exist_ok=True)

@@ -361,8 +361,11 @@ def read_csv(path: str | os.PathLike, cmap: ChannelMap, spec: ModelChannels = RI
             outputs[o], sd = GR.encoder_speed(si[src], ch.step_si(), rate)
         if sd is not None:
             noise[o] = sd
+    # the angles speeds were derived from stay as signals (the model may restart from them)
+    signals = {k: si[k] for k in [*spec.signals, *_sources(cmap.channels, spec).values()]
+               if k in spec.signals or k in spec.speed_from.values()}
     return GapRun(name or p.stem, rate, {k: si[k] for k in spec.inputs}, outputs,
-                  {k: si[k] for k in spec.signals}, {}, noise)
+                  signals, {}, noise)
 
 
 def read_runs(paths: list[Path], maps: list[Path], spec: ModelChannels = RIG) -> list[GapRun]:

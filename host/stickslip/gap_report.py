@@ -19,8 +19,9 @@ from . import gap_plots, gap_where, metrics
 
 def _where_runs(model: G.GapModel, values: dict[str, float], runs: Sequence[G.GapRun]
                 ) -> list[gap_where.Comparison]:
-    return [gap_where.Comparison(r.name, r.rate_hz, r.outputs, model.simulate(values, r), r.inputs,
-                             r.setpoint) for r in runs]
+    sim = G.compared_outputs(model)
+    return [gap_where.Comparison(r.name, r.rate_hz, r.outputs, sim(values, r), r.inputs,
+                                 r.setpoint) for r in runs]
 
 
 def _stick_metrics(w: np.ndarray, rate_hz: float) -> dict[str, float]:
@@ -32,12 +33,15 @@ def _stick_metrics(w: np.ndarray, rate_hz: float) -> dict[str, float]:
 def how_much(model: G.GapModel, base_values: dict[str, float], best: G.GapModel | None,
              best_values: dict[str, float] | None, runs: Sequence[G.GapRun],
              bit: str = "w_rotor1") -> dict[str, Any]:
-    """Per held-out run and output: NRMSE before and after; the stick-slip
-    metrics of the bit speed: measured, base, best."""
+    """Per held-out run and output: NRMSE before and after (of the outputs the
+    gap compares, G.compared_outputs); the stick-slip metrics of the bit speed
+    in free runs: measured, base, best."""
     out: dict[str, Any] = {}
     for r in runs:
-        sb = model.simulate(base_values, r)
-        sa = best.simulate(best_values, r) if best is not None else None
+        sb = G.compared_outputs(model)(base_values, r)
+        sa = G.compared_outputs(best)(best_values, r) if best is not None else None
+        fb = model.simulate(base_values, r)
+        fa = best.simulate(best_values, r) if best is not None else None
         row: dict[str, Any] = {}
         for o in model.outputs:
             y = r.outputs[o]
@@ -49,9 +53,9 @@ def how_much(model: G.GapModel, base_values: dict[str, float], best: G.GapModel 
                 row[o]["after"] = float(np.sqrt(np.mean((y[ok2] - sa[o][ok2]) ** 2)) / den)
         if bit in r.outputs:
             m = {"measured": _stick_metrics(r.outputs[bit], r.rate_hz),
-                 "base": _stick_metrics(sb[bit], r.rate_hz)}
-            if sa is not None:
-                m["best"] = _stick_metrics(sa[bit], r.rate_hz)
+                 "base": _stick_metrics(fb[bit], r.rate_hz)}
+            if fa is not None:
+                m["best"] = _stick_metrics(fa[bit], r.rate_hz)
             row["stick_slip"] = m
         out[r.name] = row
     return out
@@ -74,7 +78,7 @@ def _overlay(model: G.GapModel, base_values: dict[str, float], best: G.GapModel 
         ax.set_ylabel(o)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8, loc="upper right")
-    axes[0, 0].set_title(f"held-out run {run.name}: measured against the models")
+    axes[0, 0].set_title(f"held-out run {run.name}: measured against the models (free runs)")
     axes[-1, 0].set_xlabel("time [s]")
     gap_plots._save(fig, path)
 
@@ -105,8 +109,9 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     L = [f"# {title}", "", f"**{d.summary()}**", ""]
     L += [f"- training runs: {', '.join(d.train)}; held out: {', '.join(d.holdout)}",
           f"- base model: {d.base.model_name}; fitted {', '.join(f'{k} = {v:.4g}' for k, v in d.base.values.items() if k in {p.name for p in base.params()})}",
-          f"- held-out gap (mean normalised RMS residual over the outputs): base "
-          f"{d.base_gap_holdout:.4f}, noise floor {d.noise_floor:.4f}"]
+          f"- held-out gap (mean normalised RMS residual over the outputs, "
+          f"{_compared_note(base)}): base {d.base_gap_holdout:.4f}, noise floor "
+          f"{d.noise_floor:.4f}"]
     L += [f"- {m}" for m in d.messages]
     L += ["", "## Where", ""] + [f"- {s}" for s in where.summary()] + ["", "![gap map](gap_map.png)", ""]
     L += ["## Which", "",
@@ -134,7 +139,8 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
             a = row[o].get("after")
             L.append(f"| {run} | {o} | {row[o]['before']:.4f} | "
                      f"{'' if a is None else f'{a:.4f}'} |")
-    L += ["", "| held-out run | bit severity: measured | base | best | stick fraction: measured | base | best |",
+    L += ["", "Stick-slip of the bit speed, measured and in free runs of the models:", "",
+          "| held-out run | bit severity: measured | base | best | stick fraction: measured | base | best |",
           "|---|---|---|---|---|---|---|"]
     for run, row in hm.items():
         s = row.get("stick_slip")
@@ -158,7 +164,10 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
         L += ["", "## Validation (blind cases on the virtual rig)", "",
               f"- {blind['cases']} cases ({blind['effect_cases']} with an effect, "
               f"{blind['none_cases']} without, {blind['outside_cases']} outside the library)",
-              f"- top-1 accuracy {100 * blind['top1_accuracy']:.0f} %, false attribution "
+              f"- top-1 accuracy {100 * blind['top1_accuracy']:.0f} % over the "
+              f"{blind['effect_cases_detectable']} effect cases with a gap above the noise "
+              f"({100 * blind.get('top1_accuracy_all', math.nan):.0f} % over all), "
+              f"false attribution "
               f"{100 * blind['false_attribution_rate']:.0f} %, median shrink "
               f"{100 * blind['median_shrink']:.0f} %"]
     (out / "report.md").write_text("\n".join(L) + "\n")
@@ -168,6 +177,15 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
            "train": d.train, "holdout": d.holdout, "messages": d.messages, "blind": blind}
     (out / "diagnosis.json").write_text(json.dumps(doc, indent=1, default=_json) + "\n")
     return out / "report.md"
+
+
+def _compared_note(model: G.GapModel) -> str:
+    """How the compared outputs are made, for the report's reader."""
+    if not hasattr(model, "predict"):
+        return "of free runs"
+    shoot = getattr(model, "shoot_s", None)
+    return ("of the model restarted from the measured state" +
+            (f" every {shoot:g} s" if shoot else ""))
 
 
 def _json(o: Any) -> Any:

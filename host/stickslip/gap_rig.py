@@ -29,6 +29,12 @@ from .sim import Model, ParameterError, RigParams, SimSettings
 OUTPUTS = ("w_motor", "w_rotor1", "force")
 WINDOW = 10          # samples of the encoder speed window
 H = 1e-4             # model step, s
+#: The compared outputs (fit and held-out score): the model restarted from the
+#: measured state this often (multiple shooting). A stick-slip cycle's phase
+#: drifts within seconds in a free run, so that a free-run cost is a needle in
+#: parameters that change the period (play, contact compliance); restarted,
+#: each segment is compared before its phase can drift.
+SHOOT_S = 0.5
 #: Base parameters re-fitted by default: the motor constant, the bit-side
 #: inertia and the pad's friction levels (static and kinetic).
 BASE_FIT = ("motor_Ke", "J_rotor1", "fric.mu_s", "fric.mu_c")
@@ -64,6 +70,7 @@ class RigGapModel:
     extra: list[Param] = field(default_factory=list)
     name: str = "rig"
     outputs: Sequence[str] = OUTPUTS
+    shoot_s: float = SHOOT_S     # restart interval of predict, s (0: free runs)
 
     def params(self) -> list[Param]:
         ps = []
@@ -73,10 +80,21 @@ class RigGapModel:
         return ps + list(self.extra)
 
     def with_extra(self, extra: list[Param], name: str) -> "RigGapModel":
-        return RigGapModel(self.rig, self.fit, self.bound_factor, self.extra + extra,
-                           f"{self.name} + {name}", self.outputs)
+        return dataclasses.replace(self, extra=self.extra + extra, name=f"{self.name} + {name}")
 
     def simulate(self, values: dict[str, float], run: GapRun) -> dict[str, np.ndarray]:
+        """The outputs of a free run over the whole recording."""
+        return self._outputs(values, run, None)
+
+    def predict(self, values: dict[str, float], run: GapRun) -> dict[str, np.ndarray]:
+        """The outputs restarted every ``shoot_s`` from the measured state (what
+        fits minimise and held-out runs are scored on); a free run when the run
+        has no encoder angles."""
+        return self._outputs(values, run,
+                             measured_states(run, round(self.shoot_s * run.rate_hz)))
+
+    def _outputs(self, values: dict[str, float], run: GapRun,
+                 resets: tuple[np.ndarray, np.ndarray] | None) -> dict[str, np.ndarray]:
         v = dict(values)
         rig_fields = {k: x for k, x in v.items() if not k.startswith("fx.")}
         p = E.with_params(self.rig, rig_fields)
@@ -107,7 +125,9 @@ class RigGapModel:
                                  pos_add=fx.get("pos_add", 0.0),
                                  dir_asym=fx.get("dir_asym", 0.0),
                                  drift_rate=fx.get("drift_rate", 0.0),
-                                 mem_tau=fx.get("mem_tau", 0.0))
+                                 mem_tau=fx.get("mem_tau", 0.0),
+                                 reset_at=None if resets is None else resets[0],
+                                 reset_state=None if resets is None else resets[1])
         except ParameterError as e:
             raise SimulationRefused(str(e)) from None
         w = out["w"]
@@ -184,6 +204,28 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
     ]
 
 
+def measured_states(run: GapRun, every: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Restarts every ``every`` samples from the encoders (Model.run_modified's
+    resets): before sample k the state at the end of sample k - 1, from the
+    angles over the speed window centred there: the motor and rotor-1 speeds
+    (central differences; exactly 0 for an encoder at rest, so the stick switch
+    decides), the twist between them (its mean) and the rotor-1 angle. None
+    without both angles."""
+    th_m, th_r = run.signals.get("theta_motor"), run.signals.get("theta_rotor1")
+    if th_m is None or th_r is None or every < 1:
+        return None
+    k = np.arange(every, run.n, every)
+    i = k - 1
+    lo = np.clip(i - WINDOW // 2, 0, run.n - 1)
+    hi = np.clip(i + WINDOW // 2, 0, run.n - 1)
+    dt = (hi - lo) / run.rate_hz
+    c = np.concatenate([[0.0], np.cumsum(th_m - th_r)])
+    twist = (c[hi + 1] - c[lo]) / (hi - lo + 1)
+    states = np.column_stack([(th_m[hi] - th_m[lo]) / dt, (th_r[hi] - th_r[lo]) / dt,
+                              twist, th_r[i]])
+    return k, states
+
+
 def encoder_speed(theta: np.ndarray, step_rad: float, rate_hz: float
                   ) -> tuple[np.ndarray, float]:
     """An encoder angle's speed over the window, rad/s, and its declared noise
@@ -207,7 +249,8 @@ def run_from_virtual(name: str, run: Any, force_cmd: np.ndarray,
     return GapRun(name, float(run.rate_hz),
                   {"duty": np.asarray(run.duty, float), "force_cmd": np.asarray(force_cmd, float)},
                   {"w_motor": w_m, "w_rotor1": w_r, "force": reading},
-                  {"theta_rotor1": run.angle("rotor1")}, dict(setpoint or {}),
+                  {"theta_motor": run.angle("motor"), "theta_rotor1": run.angle("rotor1")},
+                  dict(setpoint or {}),
                   {"w_motor": sd_m, "w_rotor1": sd_r, "force": f_sd})
 
 
@@ -236,7 +279,7 @@ def run_from_recording(name: str, rec: Any) -> GapRun:
     f_sd = math.hypot(E.reading_noise(reading, ~released), gain / math.sqrt(12.0))
     return GapRun(name, fr.rate_hz, {"duty": fr.duty, "force_cmd": cmd},
                   {"w_motor": w_m, "w_rotor1": w_r, "force": reading},
-                  {"theta_rotor1": fr.theta_rotor1}, {},
+                  {"theta_motor": fr.theta_motor, "theta_rotor1": fr.theta_rotor1}, {},
                   {"w_motor": sd_m, "w_rotor1": sd_r, "force": f_sd})
 
 
@@ -279,4 +322,4 @@ def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dic
 
 
 __all__ = ["BASE_FIT", "OUTPUTS", "RigEffect", "RigGapModel", "encoder_speed", "library",
-           "run_from_recording", "run_from_virtual", "signatures"]
+           "measured_states", "run_from_recording", "run_from_virtual", "signatures"]

@@ -509,7 +509,7 @@ def compare(run: HilRun, *, with_reference: bool = True) -> Comparison:
                          f"<= {STATS_REF_REL_TOL * 100:g} %",
                          bool(np.nanmax(e_ref[short]) <= STATS_REF_REL_TOL)))
         ref["err"] = e_ref
-    # statistics over the steady part of the last set-point
+    # statistics over the steady part of the last set-point (limit_cycle: its second half)
     seg_start = max(s for s, _, _ in input_schedule(fr)) * h if len(fr) else 0.0
     sel = ok & (t >= seg_start)
     if sel.sum() > 20:

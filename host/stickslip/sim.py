@@ -341,7 +341,8 @@ class Model:
     def run_modified(self, u: np.ndarray, normal: np.ndarray, every: int,
                      sample_dt: float, *, pos_amp: float = 0.0, pos_phase: float = 0.0,
                      pos_add: float = 0.0, dir_asym: float = 0.0, drift_rate: float = 0.0,
-                     mem_tau: float = 0.0) -> dict[str, np.ndarray]:
+                     mem_tau: float = 0.0, reset_at: np.ndarray | None = None,
+                     reset_state: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """As :meth:`run_inputs`, with each sample's normal force scaled from the
         state at its start (ss_host_run_modified): plus pos_add cos(theta -
         pos_phase) N of the last inertia's angle, times 1 + pos_amp cos(theta -
@@ -351,8 +352,19 @@ class Model:
         effects the chain does not have, tried at the sample rate (the
         diagnosis' candidates).
 
+        Multiple shooting: before sample ``reset_at[i]`` (ascending) the state
+        is restarted from ``reset_state[i]`` = (first inertia's speed, last
+        inertia's speed, twist from the first to the last inertia, last
+        inertia's unwrapped angle), NaN keeping that state; the last spring
+        takes up the twist beyond the other springs'.
+
         Returns w (K, n) rad/s, stuck (K,), theta (K,) rad, twist (K, n) rad."""
         u = np.ascontiguousarray(u, dtype=np.float64)
+        r_at = np.ascontiguousarray(np.zeros(0) if reset_at is None else reset_at, dtype=np.uint32)
+        r_x = np.ascontiguousarray(np.zeros((0, 4)) if reset_state is None else reset_state,
+                                   dtype=np.float64)
+        if r_x.shape != (r_at.size, 4) or np.any(np.diff(r_at.astype(np.int64)) <= 0):
+            raise ValueError("reset_state must be (len(reset_at), 4), reset_at ascending")
         normal = np.ascontiguousarray(np.broadcast_to(normal, u.shape), dtype=np.float64)
         ffi, lib = self._b.ffi, self._b.lib
         fx = ffi.new("ss_host_fric_mod *", {"pos_amp": pos_amp, "pos_phase": pos_phase,
@@ -365,7 +377,10 @@ class Model:
         stuck = np.zeros(k, dtype=np.uint8)
         bad = lib.ss_host_run_modified(self._m, k, int(every), ffi.cast("double *", u.ctypes.data),
                                        ffi.cast("double *", normal.ctypes.data), fx,
-                                       float(sample_dt), ffi.cast("double *", w.ctypes.data),
+                                       float(sample_dt),
+                                       ffi.cast("uint32_t *", r_at.ctypes.data),
+                                       ffi.cast("double *", r_x.ctypes.data), int(r_at.size),
+                                       ffi.cast("double *", w.ctypes.data),
                                        ffi.cast("uint8_t *", stuck.ctypes.data),
                                        ffi.cast("double *", theta.ctypes.data),
                                        ffi.cast("double *", twist.ctypes.data))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import re
 import sys
 from pathlib import Path
@@ -40,8 +41,9 @@ def test_a_late_force_sensor_is_named_with_its_delay() -> None:
     best = d.candidates[0]
     assert best.effect_values["fx.sens_delay"] == pytest.approx(true_delay, rel=0.1)
     assert best.shrink > 0.15 and best.shrink_ci[0] > 0.1
-    # the runner-up explains far less: the attribution is not a coin toss
-    assert d.candidates[1].shrink < 0.5 * best.shrink
+    # the runner-up (the servo's lag, also in the force path) explains less, and in
+    # every bootstrap replicate of the held-out runs: the attribution is not a coin toss
+    assert d.candidates[1].shrink < 0.7 * best.shrink and best.p_best > 0.95
 
 
 def test_a_slow_servo_is_named() -> None:
@@ -63,6 +65,19 @@ def test_an_effect_outside_the_library_is_not_attributed() -> None:
     d = diagnose(case)
     assert d.verdict == "unexplained", d.summary()
     assert d.base_gap_holdout > 3 * d.noise_floor
+
+
+def test_free_play_is_found_by_the_restarted_fit() -> None:
+    """Free play changes the stick-slip period, so a free run's cost is a needle
+    in the play (the phase drifts within seconds); restarted from the encoders
+    every SHOOT_S (RigGapModel.predict) the fit finds the play and names it."""
+    case = B.make_case(6, "effect", "backlash")
+    play = math.radians(float(re.search(r"gap_deg = ([0-9.]+)", case.ini).group(1)))
+    d = diagnose(case)
+    assert d.explanation == ["backlash"], d.summary()
+    best = d.candidates[0]
+    assert best.effect_values["fx.play"] == pytest.approx(play, rel=0.15)
+    assert best.shrink > 0.25 and best.shrink_ci[0] > 0.2
 
 
 def _thermal_example():

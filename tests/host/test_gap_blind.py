@@ -3,10 +3,10 @@
 set-points, 4 without an effect, 4 with the matching candidate withheld from
 the library), diagnosed without being told. Prints the score (pytest -s).
 
-The issue's targets are top-1 >= 90 % and false attribution <= 10 %; the
-method does not reach them yet (docs/diagnosis.md has the measured score and
-what is missing: backlash and LuGre have no candidate that picks them up). This
-test holds the level reached so that it cannot fall back unnoticed.
+The issue's targets are top-1 >= 90 % and false attribution <= 10 %; measured
+(docs/diagnosis.md): top-1 94 % of the effect cases above the noise, false
+attribution 12.5 % (1 of 8: a motor-side Coulomb loss taken by the dead band).
+This test holds the level reached so that it cannot fall back unnoticed.
 """
 
 from __future__ import annotations
@@ -24,10 +24,11 @@ def test_blind_cases() -> None:
     print(json.dumps(s, indent=1))
     # no effect at all: never attributed
     assert all(r.correct for r in res if r.kind == "none")
-    assert s["false_attribution_rate"] <= 0.25
-    assert s["top1_accuracy"] >= 0.6
+    assert s["false_attribution_rate"] <= 0.125
+    assert s["top1_accuracy"] >= 0.9 and s["effect_cases_detectable"] >= 15
+    assert s["top1_accuracy_all"] >= 0.7
     # the effects the library covers well are named every time they show
-    for eff in ("servo", "sensor_delay", "runout"):
+    for eff in ("servo", "sensor_delay", "runout", "backlash"):
         got, of = map(int, s["per_effect"][eff].split("/"))
         assert got == of and of >= 2, (eff, s["per_effect"][eff])
-    assert s["median_shrink"] > 0.2
+    assert s["median_shrink"] > 0.3

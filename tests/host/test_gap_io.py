@@ -56,12 +56,14 @@ def _write_csv(path: Path, cols: dict[str, np.ndarray]) -> None:
                header=",".join(cols), comments="")
 
 
-def _assert_same(run: I.GapRun, direct: I.GapRun, rows: slice = slice(None)) -> None:
+def _assert_same(run: I.GapRun, direct: I.GapRun, rows: slice = slice(None),
+                 not_logged: tuple[str, ...] = ()) -> None:
     """Equal within a conversion's rounding (the speeds: differences of angles
-    of up to some 100 rad)."""
+    of up to some 100 rad); ``not_logged``: signals the CSV does not have."""
     assert run.rate_hz == pytest.approx(direct.rate_hz, rel=1e-12)
     for part in ("inputs", "outputs", "signals"):
         got, want = getattr(run, part), getattr(direct, part)
+        want = {k: v for k, v in want.items() if k not in not_logged}
         assert set(got) == set(want), part
         for k in want:
             np.testing.assert_allclose(got[k], want[k][rows], rtol=1e-10, atol=1e-9,
@@ -161,7 +163,8 @@ column = "load_kgf"
 unit = "kgf"
 noise_sd = {direct.noise["force"] / 9.80665!r}
 """)
-    _assert_same(I.read_csv(tmp_path / "r.csv", I.load_map(tmp_path / "m.toml")), direct, k)
+    _assert_same(I.read_csv(tmp_path / "r.csv", I.load_map(tmp_path / "m.toml")), direct, k,
+                 not_logged=("theta_motor",))
 
 
 def test_the_example_map_reads_its_log(tmp_path: Path) -> None:

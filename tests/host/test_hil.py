@@ -137,10 +137,13 @@ def test_the_rig_image_is_not_taken_for_an_hil_board() -> None:
 
 
 def test_cli_runs_a_scenario_and_writes_the_report(tmp_path: Path) -> None:
+    # the statistics compare the last set-point's second half: 4 s leaves 8 stick-slip
+    # cycles of the settled limit cycle (board vs reference amplitude 4.25 vs 4.25 rad/s in
+    # three runs); with 1.7 s the half still held the growing onset (once 3.45 vs 3.65)
     f = tmp_path / "s.toml"
     f.write_text('rate_hz = 250\nmode = "hil"\n[hil]\nmodel = "rig"\nstep_rate_hz = 1000\n'
                  'one_step_checks = 4\n[[steps]]\nduration_s = 0.3\nduty = 0.3\nforce_n = 0.5\n'
-                 '[[steps]]\nduration_s = 1.7\nduty = 0.3\nforce_n = 10.0\n')
+                 '[[steps]]\nduration_s = 4.0\nduty = 0.3\nforce_n = 10.0\n')
     out = tmp_path / "rep"
     p = subprocess.run([sys.executable, "-m", "stickslip.cli", "hil", str(f), "--sim", "--fast",
                         "--out", str(out)], capture_output=True, text=True, timeout=300)

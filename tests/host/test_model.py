@@ -144,3 +144,28 @@ def test_free_play_out_of_range_names_the_field_and_changes_nothing() -> None:
     with pytest.raises(stickslip.ParameterError, match=r"input\.play = 1\.5 .*\[0, 1\]"):
         m.set_play(1.5)
     assert m.cdata.play_half == pytest.approx(0.025)
+
+
+def test_a_restart_from_the_runs_own_state_changes_nothing_and_one_elsewhere_does() -> None:
+    """Multiple shooting (run_modified's resets): restarted from the state the run
+    itself had, the run is bit-identical; restarted at rest with an untwisted
+    shaft, rotor 1 sticks under the pad; NaN keeps a state."""
+    u, normal = np.full(3000, 0.3), np.full(3000, 10.0)
+
+    def run(at=None, state=None):
+        m = stickslip.Model(stickslip.RigParams(), stickslip.SimSettings(h=1e-4),
+                            precision="double")
+        return m.run_modified(u, normal, 10, 1e-3, reset_at=at, reset_state=state)
+
+    free = run()
+    k = np.array([1000, 2000])
+    own = np.column_stack([free["w"][k - 1, 0], free["w"][k - 1, 2],
+                           free["twist"][k - 1, 1:].sum(axis=1), free["theta"][k - 1]])
+    assert np.array_equal(run(k, own)["w"], free["w"])
+    assert np.array_equal(run(k, np.full((2, 4), np.nan))["w"], free["w"])
+    rest = run(k[:1], np.array([[0.0, 0.0, 0.0, free["theta"][999]]]))
+    assert np.array_equal(rest["w"][:1000], free["w"][:1000])
+    assert rest["stuck"][1000] and rest["w"][1000, 2] == 0.0
+    assert rest["theta"][1000] == pytest.approx(free["theta"][999])
+    with pytest.raises(ValueError, match="reset_at ascending"):
+        run(k[::-1], own)

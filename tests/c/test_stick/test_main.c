@@ -249,9 +249,14 @@ static void test_elastoplastic_contact_is_a_spring_below_the_static_limit(void)
 {
     ss_model *m = &g_model;
     ss_fault f;
+    uint8_t k;
     contact_body(m);
-    /* 60 % of the static limit: held by the contact's spring, deflected T / k */
-    TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0.3f, NORMAL, &f));
+    /* 60 % of the static limit, loaded slowly (a step overshoots its static
+     * deflection, as far as the limit): held by the contact's spring, deflected T / k */
+    for (k = 1; k <= 100; k++) {
+        TEST_ASSERT_EQUAL_INT(SS_OK, ss_model_set_input(m, 0.3f * k / 100, NORMAL, &f));
+        ss_model_run(m, 100);
+    }
     ss_model_run(m, 20000);
     TEST_ASSERT_FLOAT_WITHIN(1e-4f, 0.0f, m->x[SS_X_W(m, 0)]);
     TEST_ASSERT_FLOAT_WITHIN(0.01f * 1.5e-3f, 1.5e-3f, ss_model_angle(m, 0));
@@ -286,6 +291,22 @@ static void test_elastoplastic_contact_breaks_away_at_the_static_limit_and_keeps
     TEST_ASSERT_TRUE(ss_model_angle(m, 0) > 0.1f);
 }
 
+static void test_elastoplastic_damping_acts_on_the_elastic_motion_only(void)
+{
+    ss_model *m = &g_model;
+    ss_real limit, mu, dz;
+    contact_body(m);
+    limit = ss_fric_curve(&m->fric, 5.0f);
+    /* slipping at 5 rad/s just inside the limit: the sliding curve, no viscous
+     * sigma1 w (2.5, five times the curve) */
+    mu = ss_fric_elastoplastic(&m->fric, 5.0f, 0.9999f * limit / m->fric.sigma0, &dz);
+    TEST_ASSERT_FLOAT_WITHIN(0.005f * limit, limit, mu);
+    /* near rest the deflection is elastic and damped in full */
+    mu = ss_fric_elastoplastic(&m->fric, 0.01f, 0.0f, &dz);
+    TEST_ASSERT_FLOAT_WITHIN(1e-6f, 0.5f * 0.01f, mu);
+    TEST_ASSERT_FLOAT_WITHIN(1e-9f, 0.01f, dz);
+}
+
 int main(void)
 {
     UNITY_BEGIN();
@@ -299,5 +320,6 @@ int main(void)
     RUN_TEST(test_encoder_count_quantises_the_angle);
     RUN_TEST(test_elastoplastic_contact_is_a_spring_below_the_static_limit);
     RUN_TEST(test_elastoplastic_contact_breaks_away_at_the_static_limit_and_keeps_the_slip);
+    RUN_TEST(test_elastoplastic_damping_acts_on_the_elastic_motion_only);
     return UNITY_END();
 }
