@@ -28,7 +28,10 @@ from .sim import Model, ParameterError, RigParams, SimSettings
 
 OUTPUTS = ("w_motor", "w_rotor1", "force")
 WINDOW = 10          # samples of the encoder speed window
-H = 1e-4             # model step, s
+#: Largest model step, s; the step divides the sample period exactly. Against
+#: 1e-4 s it moves the restarted gap of blind cases at their true parameters by
+#: at most 3e-4, noise floors being 0.04-0.07 (tools/diagnosis/fit_criterion.py).
+H_MAX = 5e-4
 #: The compared outputs (fit and held-out score): the model restarted from the
 #: measured state this often (multiple shooting). A stick-slip cycle's phase
 #: drifts within seconds in a free run, so that a free-run cost is a needle in
@@ -114,9 +117,9 @@ class RigGapModel:
         force = run.inputs["force_cmd"]
         force = _delay(_lag(force, fx.get("act_tau", 0.0), rate), fx.get("act_delay", 0.0) * rate)
         force = force * fx.get("act_gain", 1.0)
-        every = round(1.0 / (rate * H))
+        every = max(1, math.ceil(1.0 / (rate * H_MAX) - 1e-9))
         try:
-            m = Model(p, SimSettings(h=H), precision="double")
+            m = Model(p, SimSettings(h=1.0 / (rate * every)), precision="double")
             if "play" in fx:
                 m.set_play(fx["play"])
             out = m.run_modified(duty, np.clip(force, 0.0, p.normal_max), every, 1.0 / rate,

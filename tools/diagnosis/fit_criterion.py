@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The fit criterion on the self-excited cases: the numbers quoted in
 docs/diagnosis.md ("The fit criterion"), from blind cases 6 (backlash) and 5
-(LuGre) of the standard set. About 1 min on one core.
+(LuGre) of the standard set, and the model step against the noise. About 1 min.
 
     .venv/bin/python tools/diagnosis/fit_criterion.py
 
@@ -70,7 +70,28 @@ def fitted(case: B.Case, candidate: str) -> None:
               f"shrink {100 * r.shrink:.0f} %")
 
 
+def model_step() -> None:
+    """The model's step (gap_rig.H_MAX) against the noise: the restarted gap of
+    blind cases at their true parameters with 1e-4 s and with the step used."""
+    used = GR.H_MAX
+    print(f"model step {used:g} s against 1e-4 s (held-out gap at the true parameters):")
+    for seed, kind, effect in ((25, "none", None), (6, "effect", "backlash"),
+                               (2, "effect", "servo"), (5, "effect", "lugre")):
+        case = B.make_case(seed, kind, effect)
+        base = GR.RigGapModel()
+        truth = {p.name: p.value for p in base.params()}
+        truth.update({n: E.get_param(case.rig, n) for n in GR.BASE_FIT})
+        gaps = []
+        for h in (1e-4, used):
+            GR.H_MAX = h
+            gaps.append(G.score(base, truth, case.runs).gap())
+        GR.H_MAX = used
+        print(f"  case {seed} ({effect or kind}): {gaps[0]:.4f} / {gaps[1]:.4f}, noise floor "
+              f"{G.noise_floor(case.runs, base.outputs):.4f}")
+
+
 if __name__ == "__main__":
+    model_step()
     case = B.make_case(6, "effect", "backlash")
     play = math.radians(_ini_value(case.ini, "gap_deg"))
     print(f"backlash case 6: play {play:.4f} rad")
