@@ -362,8 +362,7 @@ def read_csv(path: str | os.PathLike, cmap: ChannelMap, spec: ModelChannels = RI
         if sd is not None:
             noise[o] = sd
     # the angles speeds were derived from stay as signals (the model may restart from them)
-    signals = {k: si[k] for k in [*spec.signals, *_sources(cmap.channels, spec).values()]
-               if k in spec.signals or k in spec.speed_from.values()}
+    signals = {k: v for k, v in si.items() if k in spec.signals or k in spec.speed_from.values()}
     return GapRun(name or p.stem, rate, {k: si[k] for k in spec.inputs}, outputs,
                   signals, {}, noise)
 

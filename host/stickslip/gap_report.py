@@ -40,8 +40,10 @@ def how_much(model: G.GapModel, base_values: dict[str, float], best: G.GapModel 
     for r in runs:
         sb = G.compared_outputs(model)(base_values, r)
         sa = G.compared_outputs(best)(best_values, r) if best is not None else None
-        fb = model.simulate(base_values, r)
-        fa = best.simulate(best_values, r) if best is not None else None
+        # free runs: the compared outputs already, for a model without predict
+        separate = hasattr(model, "predict")
+        fb = model.simulate(base_values, r) if separate else sb
+        fa = best.simulate(best_values, r) if separate and best is not None else sa
         row: dict[str, Any] = {}
         for o in model.outputs:
             y = r.outputs[o]

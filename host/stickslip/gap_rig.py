@@ -74,6 +74,7 @@ class RigGapModel:
     name: str = "rig"
     outputs: Sequence[str] = OUTPUTS
     shoot_s: float = SHOOT_S     # restart interval of predict, s (0: free runs)
+    h_max: float = H_MAX         # largest model step, s
 
     def params(self) -> list[Param]:
         ps = []
@@ -117,7 +118,7 @@ class RigGapModel:
         force = run.inputs["force_cmd"]
         force = _delay(_lag(force, fx.get("act_tau", 0.0), rate), fx.get("act_delay", 0.0) * rate)
         force = force * fx.get("act_gain", 1.0)
-        every = max(1, math.ceil(1.0 / (rate * H_MAX) - 1e-9))
+        every = max(1, math.ceil(1.0 / (rate * self.h_max) - 1e-9))
         try:
             m = Model(p, SimSettings(h=1.0 / (rate * every)), precision="double")
             if "play" in fx:

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The fit criterion on the self-excited cases: the numbers quoted in
 docs/diagnosis.md ("The fit criterion"), from blind cases 6 (backlash) and 5
-(LuGre) of the standard set, and the model step against the noise. About 1 min.
+(LuGre) of the standard set, and the model step against the noise. About 20 s.
 
     .venv/bin/python tools/diagnosis/fit_criterion.py
 
@@ -12,6 +12,7 @@ candidate as the diagnosis fits and scores it with either criterion.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 
@@ -29,16 +30,10 @@ def _ini_value(ini: str, key: str) -> float:
 
 def _cost(model: GR.RigGapModel, values: dict[str, float], runs: list[G.GapRun],
           restarted: bool) -> float:
-    """Sum of squared normalised residuals over the training runs."""
-    scales = G._scales(runs, model.outputs)
-    sim = model.predict if restarted else model.simulate
-    out = []
-    for r in runs:
-        s = sim(values, r)
-        for o in model.outputs:
-            d = (r.outputs[o] - s[o]) / scales[o]
-            out.append(d[np.isfinite(d)])
-    return float(np.sum(np.concatenate(out) ** 2))
+    """The fit's training cost (sum of squared normalised residuals), restarted
+    or over free runs."""
+    m = model if restarted else dataclasses.replace(model, shoot_s=0.0)
+    return float(np.sum(G.residuals(m, values, runs, G._scales(runs, m.outputs)) ** 2))
 
 
 def landscape(case: B.Case, candidate: str, key: str, size: float,
@@ -73,20 +68,16 @@ def fitted(case: B.Case, candidate: str) -> None:
 def model_step() -> None:
     """The model's step (gap_rig.H_MAX) against the noise: the restarted gap of
     blind cases at their true parameters with 1e-4 s and with the step used."""
-    used = GR.H_MAX
-    print(f"model step {used:g} s against 1e-4 s (held-out gap at the true parameters):")
+    print(f"model step {GR.H_MAX:g} s against 1e-4 s (held-out gap at the true parameters):")
     for seed, kind, effect in ((25, "none", None), (6, "effect", "backlash"),
                                (2, "effect", "servo"), (5, "effect", "lugre")):
         case = B.make_case(seed, kind, effect)
         base = GR.RigGapModel()
         truth = {p.name: p.value for p in base.params()}
         truth.update({n: E.get_param(case.rig, n) for n in GR.BASE_FIT})
-        gaps = []
-        for h in (1e-4, used):
-            GR.H_MAX = h
-            gaps.append(G.score(base, truth, case.runs).gap())
-        GR.H_MAX = used
-        print(f"  case {seed} ({effect or kind}): {gaps[0]:.4f} / {gaps[1]:.4f}, noise floor "
+        fine, used = (G.score(dataclasses.replace(base, h_max=h), truth, case.runs).gap()
+                      for h in (1e-4, GR.H_MAX))
+        print(f"  case {seed} ({effect or kind}): {fine:.4f} / {used:.4f}, noise floor "
               f"{G.noise_floor(case.runs, base.outputs):.4f}")
 
 
