@@ -193,7 +193,7 @@ def test_bad_frames_are_answered_untrusted_and_counted(board: Board) -> None:
 
 # Steady-state tolerances the README states (ideal virtual rig, 55 RPM, 5 N on the brake):
 SPEED_MEAN_TOL_RPM = 0.1    # |mean error| over the last 2 s
-SPEED_PEAK_TOL_RPM = 1.0    # largest deviation over the last 2 s (encoder speed estimate)
+SPEED_PEAK_TOL_RPM = 1.1    # largest deviation over the last 2 s: the 2 % band (0.65-1.02 in 28 runs)
 SPEED_SETTLE_S = 3.5        # within 2 % from here on (ramp limit 200 RPM/s, brake engaging)
 FORCE_MEAN_TOL_N = 0.05
 FORCE_SETTLE_S = 1.0        # within 5 % from here on, through the servo's travel to contact
