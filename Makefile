@@ -97,10 +97,10 @@ demo: setup
 	$(VENV)/bin/stickslip sweep experiments/sweep_rig_force_board.toml --sim --out $(DEMO_BOARD_SWEEP)
 	$(VENV)/bin/stickslip sweep-plot $(DEMO_BOARD_SWEEP)
 	rm -rf $(OUT)/demo/diag_run* $(OUT)/demo/diagnosis
-	for i in 1 2 3 4; do $(VENV)/bin/stickslip run experiments/diag_run$$i.toml --sim \
+	for i in 1 2 3 4 5 6; do $(VENV)/bin/stickslip run experiments/diag_run$$i.toml --sim \
 	    --sim-effects hil/plant/examples/slow_servo.ini --out $(OUT)/demo/diag_run$$i || exit 1; done
-	$(VENV)/bin/stickslip diagnose $(OUT)/demo/diag_run1 $(OUT)/demo/diag_run2 \
-	    $(OUT)/demo/diag_run3 $(OUT)/demo/diag_run4 --out $(OUT)/demo/diagnosis
+	$(VENV)/bin/stickslip diagnose $(addprefix $(OUT)/demo/diag_run,1 2 3 4 5 6) \
+	    --out $(OUT)/demo/diagnosis
 	@echo "demo figures: $(OUT)/demo/rig.png $(OUT)/demo/ds2.png $(DEMO_RUN).png (recording $(DEMO_RUN)/)"
 	@echo "HIL report: $(DEMO_HIL)/report.md"
 	@echo "sweeps (bifurcation diagram, severity curve): $(DEMO_SWEEP)/figures/ (host model), $(DEMO_BOARD_SWEEP)/figures/ (simulated board)"

@@ -38,7 +38,8 @@ from scipy import optimize
 #: (relative), with the bootstrap's lower bound above MIN_SHRINK_LOW.
 MIN_SHRINK = 0.10
 MIN_SHRINK_LOW = 0.03
-#: The base's held-out gap is "significant" when it exceeds the noise floor by this factor.
+#: The base's held-out gap is "significant" when it exceeds the noise floor by this
+#: factor; only a significant gap is attributed to an effect.
 GAP_OVER_NOISE = 1.5
 #: An explanation must leave at most this many noise floors of gap, or halve it:
 #: a candidate that trims a large gap a little is a partial fit, not the cause.
@@ -317,7 +318,7 @@ class Diagnosis:
                     f"{100 * c.shrink_ci[0]:.0f}..{100 * c.shrink_ci[1]:.0f} %)")
         if self.verdict == "no significant gap":
             return (f"no significant gap: held-out gap {self.base_gap_holdout:.3f} against a "
-                    f"noise floor of {self.noise_floor:.3f}, and no candidate shrinks it")
+                    f"noise floor of {self.noise_floor:.3f} (within {GAP_OVER_NOISE} floors)")
         return (f"unexplained gap: held-out gap {self.base_gap_holdout:.3f} (noise floor "
                 f"{self.noise_floor:.3f}); no candidate shrinks it by {100 * MIN_SHRINK:.0f} %")
 
@@ -443,6 +444,9 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     pairs: list[CandidateResult] = []
     sig = [c for c in results if c.significant]
     msgs = []
+    if len(hold) < 2:
+        msgs.append(f"one held-out run ({names[0]}): the bootstrap over held-out runs has "
+                    "nothing to resample, so each interval is a point; hold out more runs")
     if try_pairs and len(sig) >= 2 and sig[0].gap_holdout > GAP_OVER_NOISE * floor:
         by = {c.name: e for c, e in zip(results, [candidates[i] for i in order])}
         top = sig[:3]
@@ -463,6 +467,13 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     if best_pair is not None and best_single is not None and \
             best_pair.shrink > best_single.shrink + MIN_SHRINK:
         chosen = best_pair
+    if chosen is not None and g_base <= GAP_OVER_NOISE * floor:
+        # a model within the noise is adequate: a candidate that trims noise-sized
+        # residuals is not named as its cause (nor is any effect that mimics it)
+        msgs.append(f"within the noise: {chosen.name} would trim the held-out gap by "
+                    f"{100 * chosen.shrink:.0f} %, but the base's gap {g_base:.3f} is within "
+                    f"{GAP_OVER_NOISE} noise floors ({floor:.3f})")
+        chosen = None
     if chosen is not None and chosen.gap_holdout > max(EXPLAINED_NOISE * floor,
                                                        (1 - EXPLAINED_SHRINK) * g_base):
         msgs.append(f"partly explained by {chosen.name} (shrink {100 * chosen.shrink:.0f} %), "

@@ -30,6 +30,22 @@ def _stick_metrics(w: np.ndarray, rate_hz: float) -> dict[str, float]:
     return {"severity": metrics.severity(w), "stick_fraction": metrics.stick_fraction(w, 0.05)}
 
 
+def metric_errors(model: G.GapModel, values: dict[str, float], runs: Sequence[G.GapRun],
+                  bit: str = "w_rotor1") -> dict[str, float]:
+    """Mean absolute error of the bit's stick-slip metrics (severity, stick
+    fraction) of free runs against the measured, over ``runs``; empty when the
+    runs have no ``bit`` output."""
+    errs: dict[str, list[float]] = {}
+    for r in runs:
+        if bit not in r.outputs:
+            continue
+        meas = _stick_metrics(r.outputs[bit], r.rate_hz)
+        sim = _stick_metrics(model.simulate(values, r)[bit], r.rate_hz)
+        for k in meas:
+            errs.setdefault(k, []).append(abs(sim[k] - meas[k]))
+    return {k: float(np.mean(v)) for k, v in errs.items()}
+
+
 def how_much(model: G.GapModel, base_values: dict[str, float], best: G.GapModel | None,
              best_values: dict[str, float] | None, runs: Sequence[G.GapRun],
              bit: str = "w_rotor1") -> dict[str, Any]:
@@ -92,21 +108,28 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     hold = [r for r in runs if r.name in set(d.holdout)]
     where = gap_where.localize(_where_runs(base, d.base.values, hold))
     gap_plots.gap_map(where, out / "gap_map.png", title="gap map: base model, held-out runs")
+    by = {c.name: c for c in candidates}
+
+    def extended(name: str) -> G.GapModel:
+        """The base with the effect(s) of a ranking entry ("a" or "a + b")."""
+        ext = base
+        for part in name.split(" + "):
+            ext = by[part].extend(ext)
+        return ext
+
+    ranked = d.candidates + d.pairs
     best_model = best_values = None
     where_after = None
     if d.verdict == "explained":
-        by = {c.name: c for c in candidates}
-        ext = base
-        for name in d.explanation:
-            ext = by[name].extend(ext)
-        best_model = ext
-        chosen = next(c for c in d.candidates + d.pairs if c.name == " + ".join(d.explanation))
-        best_values = chosen.fit.values
-        where_after = gap_where.localize(_where_runs(ext, best_values, hold))
+        chosen = next(c for c in ranked if c.name == " + ".join(d.explanation))
+        best_model, best_values = extended(chosen.name), chosen.fit.values
+        where_after = gap_where.localize(_where_runs(best_model, best_values, hold))
         gap_plots.gap_map(where_after, out / "gap_map_after.png",
                           title=f"gap map with {chosen.name}, held-out runs")
     _overlay(base, d.base.values, best_model, best_values, hold[0], out / "overlay.png")
     hm = how_much(base, d.base.values, best_model, best_values, hold)
+    errors = {"base": metric_errors(base, d.base.values, hold)}
+    errors.update({c.name: metric_errors(extended(c.name), c.fit.values, hold) for c in ranked})
 
     L = [f"# {title}", "", f"**{d.summary()}**", ""]
     L += [f"- training runs: {', '.join(d.train)}; held out: {', '.join(d.holdout)}",
@@ -120,20 +143,30 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
           "Each candidate is fitted on the training runs (its parameters and a bounded re-fit "
           "of the base's), then scored on the held-out runs; shrink = 1 - held-out gap / base "
           "held-out gap, with a bootstrap 95 % interval over held-out runs; dBIC on the "
-          "training runs (negative favours the candidate).", "",
-          "| rank | effect | held-out shrink | 95 % CI | dBIC | P(best) | significant | fitted |",
-          "|---|---|---|---|---|---|---|---|"]
-    for i, c in enumerate(d.candidates + d.pairs, 1):
+          "training runs (negative favours the candidate); the errors of the bit's stick-slip "
+          "severity and stick fraction in free runs against the measured, mean over held-out "
+          "runs.", "",
+          "| rank | effect | held-out shrink | 95 % CI | dBIC | P(best) | significant | "
+          "severity error | stick-fraction error | fitted |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
+
+    def errs(name: str) -> str:
+        e = errors[name]
+        return (f"{e.get('severity', math.nan):.3f} | {e.get('stick_fraction', math.nan):.3f}")
+
+    L.append(f"| - | base model | | | | | | {errs('base')} | |")
+    for i, c in enumerate(ranked, 1):
         vals = ", ".join(f"{k.split('.')[-1]} {v:.3g}" for k, v in c.effect_values.items())
         L.append(f"| {i} | {c.name} | {100 * c.shrink:.1f} % | {100 * c.shrink_ci[0]:.1f} .. "
                  f"{100 * c.shrink_ci[1]:.1f} % | {c.delta_bic:.0f} | {c.p_best:.2f} | "
-                 f"{'yes' if c.significant else 'no'} | {vals} |")
+                 f"{'yes' if c.significant else 'no'} | {errs(c.name)} | {vals} |")
     ev = [c for c in d.candidates if c.evidence]
     if ev:
         L += ["", "Signatures in the base model's held-out residual:", ""]
         for c in ev:
-            L.append(f"- {c.name}: " + "; ".join(f"{run}: {json.dumps(e, default=float)}"
-                                                  for run, e in c.evidence.items()))
+            L.append(f"- {c.name}: " + "; ".join(
+                f"{run}: " + (", ".join(f"{k} {v:.4g}" for k, v in e.items()) or "-")
+                for run, e in c.evidence.items()))
     L += ["", "## How much", "", "| held-out run | output | NRMSE before | after |",
           "|---|---|---|---|"]
     for run, row in hm.items():
@@ -175,7 +208,8 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     (out / "report.md").write_text("\n".join(L) + "\n")
     doc = {"verdict": d.verdict, "explanation": d.explanation, "summary": d.summary(),
            "base_gap_holdout": d.base_gap_holdout, "noise_floor": d.noise_floor,
-           "ranking": d.ranking(), "where": where.as_dict(), "how_much": hm,
+           "ranking": [dict(c, stick_slip_errors=errors[c["effect"]]) for c in d.ranking()],
+           "base_stick_slip_errors": errors["base"], "where": where.as_dict(), "how_much": hm,
            "train": d.train, "holdout": d.holdout, "messages": d.messages, "blind": blind}
     (out / "diagnosis.json").write_text(json.dumps(doc, indent=1, default=_json) + "\n")
     return out / "report.md"

@@ -287,12 +287,16 @@ def run_from_recording(name: str, rec: Any) -> GapRun:
                   {"w_motor": sd_m, "w_rotor1": sd_r, "force": f_sd})
 
 
+#: How long after a force-command step its residual is summed (lag signature).
+LAG_WINDOW_S = 0.5
+
+
 def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dict[str, Any]:
     """Evidence in the base model's held-out residual that fits the effect's
     mechanism (reported next to the ranking; the ranking itself is by held-out
-    shrink): a once-per-revolution component for position-dependent friction, a
-    lag between the force command and the force residual for actuator and
-    sensor dynamics, a trend over time for drift."""
+    shrink): a once-per-revolution component for position-dependent friction,
+    the time by which the measured force trails the model's after command steps
+    for actuator and sensor dynamics, a trend over time for drift."""
     r = residual.get("w_rotor1")
     ok = np.isfinite(r) if r is not None else None
     if effect == "position_friction" and r is not None:
@@ -304,16 +308,18 @@ def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dic
         return {"once_per_rev_amplitude_rad_s": amp,
                 "relative_to_residual_rms": amp / (float(np.std(rr)) or 1.0)}
     if effect in ("actuator_lag", "sensor_delay"):
+        # the force residual's area after each command step, per unit step: the
+        # time by which the measured force trails the model's (a first-order lag
+        # leaves tau, a delay d, a rate limit step / (2 rate); 0 for no lag)
         f = residual["force"]
         c = np.diff(run.inputs["force_cmd"])
-        ok2 = np.isfinite(f[1:])
-        if not np.any(c):
+        steps = np.flatnonzero(c)
+        if not len(steps):
             return {"force_command_steps": 0}
-        lags = range(0, int(0.2 * run.rate_hz))
-        xc = [float(np.dot(c[ok2][: len(c) - k] if k else c[ok2], f[1:][ok2][k:]))
-              for k in lags]
-        k = int(np.argmax(np.abs(xc)))
-        return {"force_residual_peak_lag_s": k / run.rate_hz}
+        w = int(LAG_WINDOW_S * run.rate_hz)
+        area = sum(-c[i] * float(np.nansum(f[i + 1:i + 1 + w])) for i in steps)
+        return {"force_lag_s": area / float(np.sum(c[steps] ** 2)) / run.rate_hz,
+                "force_command_steps": int(len(steps))}
     if effect == "friction_drift" and r is not None:
         n = int(run.rate_hz)
         rms = [float(np.sqrt(np.nanmean(r[i:i + n] ** 2))) for i in range(0, len(r) - n, n)]

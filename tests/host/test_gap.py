@@ -44,6 +44,9 @@ def test_a_late_force_sensor_is_named_with_its_delay() -> None:
     # the runner-up (the servo's lag, also in the force path) explains less, and in
     # every bootstrap replicate of the held-out runs: the attribution is not a coin toss
     assert d.candidates[1].shrink < 0.7 * best.shrink and best.p_best > 0.95
+    # its signature: the measured force trails the base model's by the delay
+    for run, ev in best.evidence.items():
+        assert ev["force_lag_s"] == pytest.approx(true_delay, rel=0.1), run
 
 
 def test_a_slow_servo_is_named() -> None:
@@ -103,6 +106,18 @@ def test_a_model_that_is_not_ours() -> None:
     assert d0.verdict == "no significant gap", d0.summary()
 
 
+def test_a_gap_within_the_noise_is_not_attributed() -> None:
+    """A 1.5 s thermometer delay leaves a held-out gap within 1.5 noise floors:
+    the delay candidate trims it (significantly, on 70 min of data) but the
+    verdict is "no significant gap", with the candidate named in a note."""
+    ex = _thermal_example()
+    d = G.diagnose(ex.Block(), ex.make_runs(delay_s=1.5), ex.CANDIDATES)
+    assert d.base_gap_holdout < G.GAP_OVER_NOISE * d.noise_floor
+    assert d.candidates[0].name == "sensor_delay" and d.candidates[0].significant
+    assert d.verdict == "no significant gap" and d.explanation == [], d.summary()
+    assert any(m.startswith("within the noise: sensor_delay") for m in d.messages), d.messages
+
+
 def test_candidates_and_pairs_fitted_in_parallel_equal_the_serial_fits() -> None:
     ex = _thermal_example()
     model, runs = ex.Block(), ex.make_runs(delay_s=20.0)
@@ -136,6 +151,11 @@ def test_diagnose_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFi
     assert cli.main(["diagnose", *map(str, paths), "--out", str(out)]) == 0
     doc = json.loads((out / "diagnosis.json").read_text())
     assert doc["verdict"] == "explained" and doc["explanation"] == ["sensor_delay"]
+    # every candidate's stick-slip metric errors on the held-out run, and the base's
+    for e in [doc["base_stick_slip_errors"]] + [c["stick_slip_errors"] for c in doc["ranking"]]:
+        assert set(e) == {"severity", "stick_fraction"} and all(0 <= v < 2 for v in e.values())
+    # four recordings hold one out: its interval is a point, and the report says so
+    assert doc["holdout"] == ["rec1"] and any("one held-out run" in m for m in doc["messages"])
     text = (out / "report.md").read_text()
     for part in ("## Where", "## Which", "## How much", "sensor_delay", "gap_map.png"):
         assert part in text

@@ -5,8 +5,8 @@ the library), diagnosed without being told. Prints the score (pytest -s).
 
 The issue's targets are top-1 >= 90 % and false attribution <= 10 %; measured
 (docs/diagnosis.md): top-1 94 % of the effect cases above the noise, false
-attribution 12.5 % (1 of 8: a motor-side Coulomb loss taken by the dead band).
-This test holds the level reached so that it cannot fall back unnoticed.
+attribution 0 %. Over all effect cases, an effect within the noise counting as
+a miss, 67 %: gaps within 1.5 noise floors are not attributed (gap.GAP_OVER_NOISE).
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ def test_blind_cases() -> None:
     print(json.dumps(s, indent=1))
     # no effect at all: never attributed
     assert all(r.correct for r in res if r.kind == "none")
-    assert s["false_attribution_rate"] <= 0.125
+    assert s["false_attribution_rate"] <= 0.10
     assert s["top1_accuracy"] >= 0.9 and s["effect_cases_detectable"] >= 15
-    assert s["top1_accuracy_all"] >= 0.7
+    assert s["top1_accuracy_all"] >= 0.65
     # the effects the library covers well are named every time they show
     for eff in ("servo", "sensor_delay", "runout", "backlash"):
         got, of = map(int, s["per_effect"][eff].split("/"))
