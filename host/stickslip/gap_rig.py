@@ -311,12 +311,15 @@ def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dic
         # the force residual's area after each command step, per unit step: the
         # time by which the measured force trails the model's (a first-order lag
         # leaves tau, a delay d, a rate limit step / (2 rate); 0 for no lag)
+        # (steps only: a command that changes again within the window is left out)
         f = residual["force"]
         c = np.diff(run.inputs["force_cmd"])
-        steps = np.flatnonzero(c)
+        w = int(LAG_WINDOW_S * run.rate_hz)
+        changes = np.flatnonzero(c)
+        gaps = np.diff(np.append(changes, len(c)))
+        steps = changes[gaps >= w]
         if not len(steps):
             return {"force_command_steps": 0}
-        w = int(LAG_WINDOW_S * run.rate_hz)
         area = sum(-c[i] * float(np.nansum(f[i + 1:i + 1 + w])) for i in steps)
         return {"force_lag_s": area / float(np.sum(c[steps] ** 2)) / run.rate_hz,
                 "force_command_steps": int(len(steps))}

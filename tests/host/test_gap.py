@@ -49,6 +49,24 @@ def test_a_late_force_sensor_is_named_with_its_delay() -> None:
         assert ev["force_lag_s"] == pytest.approx(true_delay, rel=0.1), run
 
 
+@pytest.mark.parametrize("lag", ["delay", "first_order"])
+def test_the_force_lag_signature_is_the_lag_of_the_force_path(lag: str) -> None:
+    """The force residual's area per unit command step is the lag: a delay d
+    or a first-order lag tau (measured minus model, model = the command)."""
+    rate, n = 1000.0, 6000
+    cmd = np.repeat([2.0, 9.0, 4.0], n // 3)
+    meas = GR._delay(cmd, 30.0) if lag == "delay" else GR._lag(cmd, 0.05, rate)
+    run = G.GapRun("r", rate, {"force_cmd": cmd}, {"force": meas})
+    ev = GR.signatures("sensor_delay", run, {"force": meas - cmd, "w_rotor1": np.zeros(n)})
+    assert ev["force_command_steps"] == 2
+    assert ev["force_lag_s"] == pytest.approx(0.030 if lag == "delay" else 0.050, rel=0.02)
+    # a command that changes every sample has no steps to measure on
+    wave = 5.0 + np.sin(np.arange(n) / rate * 2 * np.pi)
+    run = G.GapRun("r", rate, {"force_cmd": wave}, {"force": wave})
+    ev = GR.signatures("sensor_delay", run, {"force": np.zeros(n), "w_rotor1": np.zeros(n)})
+    assert ev == {"force_command_steps": 0}
+
+
 def test_a_slow_servo_is_named() -> None:
     d = diagnose(B.make_case(3, "effect", "servo"))
     assert d.explanation == ["actuator_lag"], d.summary()
