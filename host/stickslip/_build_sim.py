@@ -48,6 +48,7 @@ FRIC_MOD_STRUCT = """typedef struct {
     double pos_add;            /* + pos_add cos(theta_last - pos_phase), N */
     double dir_asym;           /* normal x (1 + dir_asym sign(w_last)) */
     double drift_rate;         /* normal x (1 + drift_rate t), t: s since the run's start */
+    double drift_step, drift_tau; /* + drift_step exp(-t / drift_tau): a start that settles */
     double mem_tau;            /* friction memory: mu follows its sliding curve of a
                                   lagged slip speed (time constant, s; 0: off) */
 } ss_host_fric_mod;
@@ -130,8 +131,10 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
         wl = (double)m->x[m->n + last];
         double th = (double)m->x[2u * m->n + 3u] + 6.283185307179586 * (double)m->turns;
         double c = cos(th - fx->pos_phase);
-        double f = 1.0 + fx->pos_amp * c + fx->drift_rate * (double)k * dt_sample;
+        double t = (double)k * dt_sample;
+        double f = 1.0 + fx->pos_amp * c + fx->drift_rate * t;
         double nk;
+        if (fx->drift_tau > 0.0) f += fx->drift_step * exp(-t / fx->drift_tau);
         if (wl > 0.0) f += fx->dir_asym;
         else if (wl < 0.0) f -= fx->dir_asym;
         w_mem = a_mem * w_mem + (1.0 - a_mem) * fabs(wl);

@@ -129,6 +129,8 @@ class RigGapModel:
                                  pos_add=fx.get("pos_add", 0.0),
                                  dir_asym=fx.get("dir_asym", 0.0),
                                  drift_rate=fx.get("drift_rate", 0.0),
+                                 drift_step=fx.get("drift_step", 0.0),
+                                 drift_tau=fx.get("drift_tau", 0.0),
                                  mem_tau=fx.get("mem_tau", 0.0),
                                  reset_at=None if resets is None else resets[0],
                                  reset_state=None if resets is None else resets[1])
@@ -200,8 +202,11 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
         RigEffect("sensor_delay", "the force sensor reads late (delay and lag)",
                   [Param("fx.sens_delay", 0.0, 0.0, 0.1, "s"),
                    Param("fx.sens_tau", 0.0, 0.0, 0.1, "s")]),
-        RigEffect("friction_drift", "friction drifts over time",
-                  [Param("fx.drift_rate", 0.0, -0.05, 0.05, "1/s")]),
+        RigEffect("friction_drift", "friction drifts over time: a trend, and a start "
+                  "that settles (a pad cooling or warming from where the run began)",
+                  [Param("fx.drift_rate", 0.0, -0.05, 0.05, "1/s"),
+                   Param("fx.drift_step", 0.0, -0.8, 1.5),
+                   Param("fx.drift_tau", 3.0, 0.3, 30.0, "s")]),
         RigEffect("bearing_coulomb", "bearing Coulomb losses differ",
                   [Param("tc_motor", p.tc_motor, 0.0, 20.0 * p.tc_motor, "N m"),
                    Param("tc_rotor1", p.tc_rotor1, 0.0, 50.0 * p.tc_rotor1, "N m")]),

@@ -341,14 +341,16 @@ class Model:
     def run_modified(self, u: np.ndarray, normal: np.ndarray, every: int,
                      sample_dt: float, *, pos_amp: float = 0.0, pos_phase: float = 0.0,
                      pos_add: float = 0.0, dir_asym: float = 0.0, drift_rate: float = 0.0,
+                     drift_step: float = 0.0, drift_tau: float = 0.0,
                      mem_tau: float = 0.0, reset_at: np.ndarray | None = None,
                      reset_state: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """As :meth:`run_inputs`, with each sample's normal force scaled from the
         state at its start (ss_host_run_modified): plus pos_add cos(theta -
         pos_phase) N of the last inertia's angle, times 1 + pos_amp cos(theta -
-        pos_phase), 1 +- dir_asym by its direction, 1 + drift_rate t (t in s,
-        sample_dt per sample), and, with mem_tau > 0, the sliding curve's ratio at
-        a lagged slip speed to the present one (friction with memory). Friction
+        pos_phase), 1 +- dir_asym by its direction, 1 + drift_rate t + drift_step
+        exp(-t / drift_tau) (t in s, sample_dt per sample; no step for drift_tau
+        0), and, with mem_tau > 0, the sliding curve's ratio at a lagged slip
+        speed to the present one (friction with memory). Friction
         effects the chain does not have, tried at the sample rate (the
         diagnosis' candidates).
 
@@ -369,7 +371,8 @@ class Model:
         ffi, lib = self._b.ffi, self._b.lib
         fx = ffi.new("ss_host_fric_mod *", {"pos_amp": pos_amp, "pos_phase": pos_phase,
                                              "pos_add": pos_add, "dir_asym": dir_asym,
-                                             "drift_rate": drift_rate, "mem_tau": mem_tau})
+                                             "drift_rate": drift_rate, "drift_step": drift_step,
+                                             "drift_tau": drift_tau, "mem_tau": mem_tau})
         k = u.size
         w = np.zeros((k, self.n))
         twist = np.zeros((k, self.n))

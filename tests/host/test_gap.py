@@ -101,6 +101,20 @@ def test_free_play_is_found_by_the_restarted_fit() -> None:
     assert best.shrink > 0.25 and best.shrink_ci[0] > 0.2
 
 
+def test_a_pad_cooling_from_a_hot_start_is_named_as_drift() -> None:
+    """The plant's pad starts 40 K warm and cools (time constant C / G = 2.5 s),
+    its friction 3 %/K above nominal: friction_drift's settling start names it."""
+    rig = B.true_rig(np.random.default_rng(20_005))
+    runs, _ = B.make_runs("[drift]\nenabled = true\nheat_capacity = 1\ncooling = 0.4\n"
+                          "mu_per_kelvin = 0.03\ntemp0 = 40\n", 5, rig=rig)
+    d = G.diagnose(GR.RigGapModel(), runs, GR.library(), seed=5)
+    assert d.explanation == ["friction_drift"], d.summary()
+    best = d.candidates[0]
+    assert best.effect_values["fx.drift_step"] > 0.3          # more friction at the start
+    assert best.effect_values["fx.drift_tau"] == pytest.approx(2.5, rel=0.3)
+    assert best.shrink > 0.3
+
+
 def _thermal_example():
     spec = importlib.util.spec_from_file_location("thermal_gap",
                                                   ROOT / "docs" / "examples" / "thermal_gap.py")

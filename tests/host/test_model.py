@@ -138,6 +138,23 @@ def test_free_play_offsets_the_loaded_coupling_by_half_the_play() -> None:
     assert twists[1] - twists[0] == pytest.approx(0.05, abs=5e-4)
 
 
+def test_a_settling_drift_scales_the_pad_force_as_its_formula_says() -> None:
+    """run_modified's drift factor 1 + drift_rate t + drift_step exp(-t / drift_tau)
+    (t from the run's start) equals that factor applied to the normal force given."""
+    rig = stickslip.RigParams()
+    n, dt = 4000, 1e-3
+    t = np.arange(n) * dt
+    u = np.full(n, 0.5)
+    runs = []
+    for normal, fx in ((np.full(n, 6.0), {"drift_rate": 0.02, "drift_step": 0.5,
+                                          "drift_tau": 0.8}),
+                       (6.0 * (1 + 0.02 * t + 0.5 * np.exp(-t / 0.8)), {})):
+        m = stickslip.Model(rig, stickslip.SimSettings(h=5e-4), precision="double")
+        runs.append(m.run_modified(u, normal, 2, dt, **fx)["w"])
+    np.testing.assert_allclose(runs[0], runs[1], rtol=1e-9, atol=1e-12)
+    assert np.ptp(runs[0][:, -1]) > 1.0        # the pad acts: the rotor's speed varies
+
+
 def test_free_play_out_of_range_names_the_field_and_changes_nothing() -> None:
     m = stickslip.Model(stickslip.RigParams(), precision="double")
     m.set_play(0.05)
