@@ -30,17 +30,23 @@ def _stick_metrics(w: np.ndarray, rate_hz: float) -> dict[str, float]:
     return {"severity": metrics.severity(w), "stick_fraction": metrics.stick_fraction(w, 0.05)}
 
 
-def metric_errors(model: G.GapModel, values: dict[str, float], runs: Sequence[G.GapRun],
+def free_runs(model: G.GapModel, values: dict[str, float], runs: Sequence[G.GapRun]
+              ) -> dict[str, dict[str, np.ndarray]]:
+    """Each run's outputs of a free run of the model, by run name."""
+    return {r.name: model.simulate(values, r) for r in runs}
+
+
+def metric_errors(free: dict[str, dict[str, np.ndarray]], runs: Sequence[G.GapRun],
                   bit: str = "w_rotor1") -> dict[str, float]:
     """Mean absolute error of the bit's stick-slip metrics (severity, stick
-    fraction) of free runs against the measured, over ``runs``; empty when the
-    runs have no ``bit`` output."""
+    fraction) of the free runs ``free`` (free_runs) against the measured, over
+    ``runs``; empty when the runs have no ``bit`` output."""
     errs: dict[str, list[float]] = {}
     for r in runs:
         if bit not in r.outputs:
             continue
         meas = _stick_metrics(r.outputs[bit], r.rate_hz)
-        sim = _stick_metrics(model.simulate(values, r)[bit], r.rate_hz)
+        sim = _stick_metrics(free[r.name][bit], r.rate_hz)
         for k in meas:
             errs.setdefault(k, []).append(abs(sim[k] - meas[k]))
     return {k: float(np.mean(v)) for k, v in errs.items()}
@@ -48,18 +54,16 @@ def metric_errors(model: G.GapModel, values: dict[str, float], runs: Sequence[G.
 
 def how_much(model: G.GapModel, base_values: dict[str, float], best: G.GapModel | None,
              best_values: dict[str, float] | None, runs: Sequence[G.GapRun],
+             free_base: dict[str, dict[str, np.ndarray]],
+             free_best: dict[str, dict[str, np.ndarray]] | None,
              bit: str = "w_rotor1") -> dict[str, Any]:
     """Per held-out run and output: NRMSE before and after (of the outputs the
     gap compares, G.compared_outputs); the stick-slip metrics of the bit speed
-    in free runs: measured, base, best."""
+    in the free runs given (free_runs): measured, base, best."""
     out: dict[str, Any] = {}
     for r in runs:
         sb = G.compared_outputs(model)(base_values, r)
         sa = G.compared_outputs(best)(best_values, r) if best is not None else None
-        # free runs: the compared outputs already, for a model without predict
-        separate = hasattr(model, "predict")
-        fb = model.simulate(base_values, r) if separate else sb
-        fa = best.simulate(best_values, r) if separate and best is not None else sa
         row: dict[str, Any] = {}
         for o in model.outputs:
             y = r.outputs[o]
@@ -71,23 +75,23 @@ def how_much(model: G.GapModel, base_values: dict[str, float], best: G.GapModel 
                 row[o]["after"] = float(np.sqrt(np.mean((y[ok2] - sa[o][ok2]) ** 2)) / den)
         if bit in r.outputs:
             m = {"measured": _stick_metrics(r.outputs[bit], r.rate_hz),
-                 "base": _stick_metrics(fb[bit], r.rate_hz)}
-            if fa is not None:
-                m["best"] = _stick_metrics(fa[bit], r.rate_hz)
+                 "base": _stick_metrics(free_base[r.name][bit], r.rate_hz)}
+            if free_best is not None:
+                m["best"] = _stick_metrics(free_best[r.name][bit], r.rate_hz)
             row["stick_slip"] = m
         out[r.name] = row
     return out
 
 
-def _overlay(model: G.GapModel, base_values: dict[str, float], best: G.GapModel | None,
-             best_values: dict[str, float] | None, run: G.GapRun, path: Path) -> None:
+def _overlay(model: G.GapModel, best: G.GapModel | None, run: G.GapRun,
+             sb: dict[str, np.ndarray], sa: dict[str, np.ndarray] | None, path: Path) -> None:
+    """The measured outputs of ``run`` against the free runs ``sb`` (base) and
+    ``sa`` (best)."""
     plt = gap_plots._plt()
     outs = list(model.outputs)
     fig, axes = plt.subplots(len(outs), 1, figsize=(11, 2.6 * len(outs)), sharex=True,
                              squeeze=False)
     t = np.arange(run.n) / run.rate_hz
-    sb = model.simulate(base_values, run)
-    sa = best.simulate(best_values, run) if best is not None else None
     for ax, o in zip(axes[:, 0], outs):
         ax.plot(t, run.outputs[o], lw=0.8, color="k", label="measured")
         ax.plot(t, sb[o], lw=0.8, color="C0", label="base model")
@@ -118,18 +122,22 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
         return ext
 
     ranked = d.candidates + d.pairs
-    best_model = best_values = None
+    # free runs of the base and of every ranked candidate, once each
+    free = {"base": free_runs(base, d.base.values, hold)}
+    free.update({c.name: free_runs(extended(c.name), c.fit.values, hold) for c in ranked})
+    best_model = best_values = free_best = None
     where_after = None
     if d.verdict == "explained":
         chosen = next(c for c in ranked if c.name == " + ".join(d.explanation))
         best_model, best_values = extended(chosen.name), chosen.fit.values
+        free_best = free[chosen.name]
         where_after = gap_where.localize(_where_runs(best_model, best_values, hold))
         gap_plots.gap_map(where_after, out / "gap_map_after.png",
                           title=f"gap map with {chosen.name}, held-out runs")
-    _overlay(base, d.base.values, best_model, best_values, hold[0], out / "overlay.png")
-    hm = how_much(base, d.base.values, best_model, best_values, hold)
-    errors = {"base": metric_errors(base, d.base.values, hold)}
-    errors.update({c.name: metric_errors(extended(c.name), c.fit.values, hold) for c in ranked})
+    _overlay(base, best_model, hold[0], free["base"][hold[0].name],
+             None if free_best is None else free_best[hold[0].name], out / "overlay.png")
+    hm = how_much(base, d.base.values, best_model, best_values, hold, free["base"], free_best)
+    errors = {name: metric_errors(f, hold) for name, f in free.items()}
 
     L = [f"# {title}", "", f"**{d.summary()}**", ""]
     L += [f"- training runs: {', '.join(d.train)}; held out: {', '.join(d.holdout)}",
@@ -233,4 +241,4 @@ def _json(o: Any) -> Any:
     return str(o)
 
 
-__all__ = ["how_much", "write"]
+__all__ = ["free_runs", "how_much", "metric_errors", "write"]
