@@ -110,6 +110,7 @@ def test_a_pad_cooling_from_a_hot_start_is_named_as_drift() -> None:
     d = G.diagnose(GR.RigGapModel(), runs, GR.library(), seed=5)
     assert d.explanation == ["friction_drift"], d.summary()
     best = d.candidates[0]
+    print(d.summary(), best.effect_values)
     assert best.effect_values["fx.drift_step"] > 0.3          # more friction at the start
     assert best.effect_values["fx.drift_tau"] == pytest.approx(2.5, rel=0.3)
     assert best.shrink > 0.3
