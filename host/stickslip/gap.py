@@ -213,16 +213,19 @@ class Score:
     per_run: dict[str, dict[str, float]]
     energy: dict[str, dict[str, float]]     # sum r^2 and sum (y - mean)^2 per run/output
 
-    def gap(self, runs: Sequence[str] | None = None) -> float:
-        """Mean over outputs of sqrt(sum r^2 / sum (y - mean)^2) over ``runs``."""
+    def outputs(self) -> list[str]:
+        return sorted({k.split("|")[0] for k in next(iter(self.energy.values()))})
+
+    def output_gap(self, output: str, runs: Sequence[str] | None = None) -> float:
+        """sqrt(sum r^2 / sum (y - mean)^2) of one output over ``runs``."""
         names = list(self.per_run) if runs is None else list(runs)
-        outs = next(iter(self.energy.values()))
-        g = []
-        for o in {k.split("|")[0] for k in outs}:
-            num = sum(self.energy[r][f"{o}|res"] for r in names)
-            den = sum(self.energy[r][f"{o}|var"] for r in names)
-            g.append(math.sqrt(num / den) if den > 0 else 0.0)
-        return float(np.mean(g))
+        num = sum(self.energy[r][f"{output}|res"] for r in names)
+        den = sum(self.energy[r][f"{output}|var"] for r in names)
+        return math.sqrt(num / den) if den > 0 else 0.0
+
+    def gap(self, runs: Sequence[str] | None = None) -> float:
+        """Mean over outputs of output_gap over ``runs``."""
+        return float(np.mean([self.output_gap(o, runs) for o in self.outputs()]))
 
 
 def score(model: GapModel, values: dict[str, float], runs: Sequence[GapRun]) -> Score:
@@ -346,6 +349,24 @@ def _bootstrap(base: Score, cands: list[Score], names: list[str], rng: np.random
     return out, best
 
 
+def output_shrinks(before: Score, after: Score, seed: int = 0, n: int = BOOTSTRAP
+                   ) -> dict[str, dict[str, Any]]:
+    """Per output over the held-out runs: the gap before and after and the
+    shrink, with a 95 % bootstrap interval over the runs (as _bootstrap)."""
+    rng = np.random.default_rng(seed)
+    names = list(before.per_run)
+    picks = [list(rng.choice(names, size=len(names), replace=True)) for _ in range(n)]
+    out = {}
+    for o in before.outputs():
+        g0, g1 = before.output_gap(o), after.output_gap(o)
+        reps = [1.0 - after.output_gap(o, p) / b if (b := before.output_gap(o, p)) > 0 else 0.0
+                for p in picks]
+        out[o] = {"before": g0, "after": g1, "shrink": 1.0 - g1 / g0 if g0 > 0 else 0.0,
+                  "shrink_ci": (float(np.percentile(reps, 2.5)),
+                                float(np.percentile(reps, 97.5)))}
+    return out
+
+
 def _with_effect(effect: Effect, base: GapModel, base_fit: Fit, train: Sequence[GapRun],
                  holdout: Sequence[GapRun], base_score: Score) -> tuple[CandidateResult, Score]:
     ext = effect.extend(base)
@@ -442,6 +463,7 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
         for c in results[:3]:
             c.evidence = {r.name: signatures(c.name, r, base_res[r.name]) for r in hold}
     pairs: list[CandidateResult] = []
+    pscores: list[Score] = []
     sig = [c for c in results if c.significant]
     msgs = []
     if len(hold) < 2:
@@ -482,7 +504,8 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
         chosen = None
     if chosen is not None:
         verdict, expl = "explained", chosen.name.split(" + ")
-        best_score = scores[results.index(chosen)] if chosen in results else None
+        best_score = next(sc for c, sc in zip(results + pairs, scores + pscores)
+                          if c is chosen)
     else:
         verdict = "no significant gap" if g_base <= GAP_OVER_NOISE * floor else "unexplained"
         expl, best_score = [], None
@@ -515,4 +538,4 @@ class _Pair:
 
 __all__ = ["CandidateResult", "Diagnosis", "Effect", "Fit", "GapModel", "GapRun", "Param",
            "Score", "SimulationRefused", "diagnose", "fit", "compared_outputs", "noise_floor",
-           "residuals", "score", "split"]
+           "output_shrinks", "residuals", "score", "split"]

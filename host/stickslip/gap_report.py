@@ -182,6 +182,14 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
             a = row[o].get("after")
             L.append(f"| {run} | {o} | {row[o]['before']:.4f} | "
                      f"{'' if a is None else f'{a:.4f}'} |")
+    per_output = (G.output_shrinks(d.base_score, d.best_score)
+                  if d.best_score is not None else {})
+    if per_output:
+        L += ["", "Per output over the held-out runs, with a 95 % bootstrap interval over them:",
+              "", "| output | NRMSE before | after | shrink | 95 % CI |", "|---|---|---|---|---|"]
+        for o, v in per_output.items():
+            L.append(f"| {o} | {v['before']:.4f} | {v['after']:.4f} | {100 * v['shrink']:.1f} % "
+                     f"| {100 * v['shrink_ci'][0]:.1f} .. {100 * v['shrink_ci'][1]:.1f} % |")
     L += ["", "Stick-slip of the bit speed, measured and in free runs of the models:", "",
           "| held-out run | bit severity: measured | base | best | stick fraction: measured | base | best |",
           "|---|---|---|---|---|---|---|"]
@@ -218,6 +226,7 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
            "base_gap_holdout": d.base_gap_holdout, "noise_floor": d.noise_floor,
            "ranking": [dict(c, stick_slip_errors=errors[c["effect"]]) for c in d.ranking()],
            "base_stick_slip_errors": errors["base"], "where": where.as_dict(), "how_much": hm,
+           "per_output": per_output,
            "train": d.train, "holdout": d.holdout, "messages": d.messages, "blind": blind}
     (out / "diagnosis.json").write_text(json.dumps(doc, indent=1, default=_json) + "\n")
     return out / "report.md"

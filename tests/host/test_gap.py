@@ -187,6 +187,11 @@ def test_diagnose_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFi
     # every candidate's stick-slip metric errors on the held-out run, and the base's
     for e in [doc["base_stick_slip_errors"]] + [c["stick_slip_errors"] for c in doc["ranking"]]:
         assert set(e) == {"severity", "stick_fraction"} and all(0 <= v < 2 for v in e.values())
+    # per output before and after: the force (the sensor's delay) shrinks most
+    po = doc["per_output"]
+    assert set(po) == {"w_motor", "w_rotor1", "force"}
+    assert po["force"]["after"] < po["force"]["before"]
+    assert po["force"]["shrink"] == max(v["shrink"] for v in po.values())
     # four recordings hold one out: its interval is a point, and the report says so
     assert doc["holdout"] == ["rec1"] and any("one held-out run" in m for m in doc["messages"])
     text = (out / "report.md").read_text()
