@@ -181,10 +181,13 @@ def command(args: argparse.Namespace) -> int:
     for m in d.messages:
         print(f"  {m}")
     try:
-        path = gap_report.write(d, GR.RigGapModel(), runs, lib, args.out, blind=blind)
+        path, localized = gap_report.write(d, GR.RigGapModel(), runs, lib, args.out,
+                                           blind=blind)
     except OSError as e:
         _err(f"cannot write {args.out}: {e}")
         return EXIT_FAIL
+    if localized:
+        print(f"  localized: {localized}")
     print(f"wrote {path}")
     return EXIT_OK
 

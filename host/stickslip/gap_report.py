@@ -107,7 +107,9 @@ def _overlay(model: G.GapModel, best: G.GapModel | None, run: G.GapRun,
 
 def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
           candidates: Sequence[Any], out: Path, *, blind: dict[str, Any] | None = None,
-          title: str = "sim-to-real gap diagnosis") -> Path:
+          title: str = "sim-to-real gap diagnosis") -> tuple[Path, str | None]:
+    """report.md, figures and diagnosis.json into ``out``; returns the report's
+    path and, for an unexplained gap, where it is localized."""
     out.mkdir(parents=True, exist_ok=True)
     hold = [r for r in runs if r.name in set(d.holdout)]
     where = gap_where.localize(_where_runs(base, d.base.values, hold))
@@ -139,7 +141,11 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     hm = how_much(base, d.base.values, best_model, best_values, hold, free["base"], free_best)
     errors = {name: metric_errors(f, hold) for name, f in free.items()}
 
+    # "unexplained, localized at ...": where the gap is, next to the verdict
+    localized = "; ".join(where.summary()[:2]) if d.verdict == "unexplained" else None
     L = [f"# {title}", "", f"**{d.summary()}**", ""]
+    if localized:
+        L += [f"**localized: {localized}**", ""]
     L += [f"- training runs: {', '.join(d.train)}; held out: {', '.join(d.holdout)}",
           f"- base model: {d.base.model_name}; fitted {', '.join(f'{k} = {v:.4g}' for k, v in d.base.values.items() if k in {p.name for p in base.params()})}",
           f"- held-out gap (mean normalised RMS residual over the outputs, "
@@ -223,13 +229,14 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
               f"{100 * blind['median_shrink']:.0f} %"]
     (out / "report.md").write_text("\n".join(L) + "\n")
     doc = {"verdict": d.verdict, "explanation": d.explanation, "summary": d.summary(),
+           "localized": localized,
            "base_gap_holdout": d.base_gap_holdout, "noise_floor": d.noise_floor,
            "ranking": [dict(c, stick_slip_errors=errors[c["effect"]]) for c in d.ranking()],
            "base_stick_slip_errors": errors["base"], "where": where.as_dict(), "how_much": hm,
            "per_output": per_output,
            "train": d.train, "holdout": d.holdout, "messages": d.messages, "blind": blind}
     (out / "diagnosis.json").write_text(json.dumps(doc, indent=1, default=_json) + "\n")
-    return out / "report.md"
+    return out / "report.md", localized
 
 
 def _compared_note(model: G.GapModel) -> str:

@@ -199,6 +199,16 @@ def test_diagnose_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFi
         assert part in text
     for png in ("gap_map.png", "gap_map_after.png", "overlay.png"):
         assert (out / png).stat().st_size > 20_000
+    # with both force-path candidates withheld: unexplained, and localized in the force
     capsys.readouterr()
+    out2 = tmp_path / "diag2"
+    assert cli.main(["diagnose", *map(str, paths), "--exclude", "sensor_delay", "actuator_lag",
+                     "--out", str(out2)]) == 0
+    doc2 = json.loads((out2 / "diagnosis.json").read_text())
+    assert doc2["verdict"] == "unexplained", doc2["summary"]
+    assert doc2["localized"].startswith("the gap is in force")
+    assert f"**localized: {doc2['localized']}**" in (out2 / "report.md").read_text()
+    assert f"localized: {doc2['localized']}" in capsys.readouterr().out
+    assert doc["localized"] is None
     assert cli.main(["diagnose", str(paths[0]), "--out", str(out)]) == 2
     assert "at least two recordings" in capsys.readouterr().err
