@@ -74,6 +74,8 @@ bench: setup $(OUT)/bin/simavr_run
 	$(VENV)/bin/python tools/bench/hil_bench.py
 	$(VENV)/bin/python tools/bench/gap_bench.py
 	$(VENV)/bin/python tools/bench/sweep_bench.py
+	$(VENV)/bin/python tools/bench/host_memory.py
+	$(VENV)/bin/python tools/bench/lossy_link.py
 
 DEMO_EXP := experiments/stickslip_55rpm.toml
 DEMO_RUN := $(OUT)/demo/stickslip_55rpm
@@ -117,3 +119,4 @@ distclean: clean
 FORCE:
 include hil/plant/plant.mk
 include hil/board/board.mk
+include tests/fuzz/fuzz.mk

@@ -10,7 +10,7 @@
 #include "state.h"
 #include "timebase.h"
 
-#define DT (1.0f / (float)CONTROL_RATE_HZ)
+#define DT (1.0f / (float)FW_RIG_CONTROL_HZ)
 #define RPM_PER_RADS (60.0f / 6.2831853f)
 #define TICKS_PER_S 2.0e6f /* Timer1 timestamps */
 
@@ -105,7 +105,9 @@ static void estimate_speed(uint8_t i, uint32_t now_ts, float cpr)
         if (s->valid) {
             uint32_t dt = r.t - s->t;
             if (dt) {
-                s->w = (float)(r.count - s->c) * k / (float)dt;
+                /* the 32-bit counts wrap after 2^31 edges (two days at 12 kHz):
+                 * their difference modulo 2^32 */
+                s->w = (float)(int32_t)((uint32_t)r.count - (uint32_t)s->c) * k / (float)dt;
             }
         }
         s->c = r.count;

@@ -107,7 +107,9 @@ void encoder_read(uint8_t i, enc_raw *out)
         ov_now = g_t1_ovf8;
         base = g_t1_base;
     }
-    count32[i] += (int16_t)(c - count16[i]);
+    /* modulo 2^32: the count wraps after 2^31 edges (two days at 12 kHz), and
+     * signed overflow would be undefined */
+    count32[i] = (int32_t)((uint32_t)count32[i] + (uint32_t)(int32_t)(int16_t)(c - count16[i]));
     count16[i] = c;
     out->count = count32[i];
     /* base of overflow number ov: the current one, an older one, or the

@@ -378,30 +378,34 @@ static void run(uint8_t seq, uint32_t n)
     proto_ack(FW_CMD_HIL_RUN, seq, &r, sizeof r);
 }
 
-/* not inlined: its 88-byte reply stays off the HIL_CONFIG path's stack */
+/* not inlined: its 89-byte reply stays off the HIL_CONFIG path's stack */
 static void __attribute__((noinline)) state(uint8_t seq, uint8_t off)
 {
-    fw_hil_state s;
+    struct {
+        uint8_t cmd;
+        fw_hil_state s;
+    } FW_PACKED r;
     uint8_t nx = (uint8_t)(2u * mem.m.n + 4u);
     if (off > nx) {
         proto_nack(FW_CMD_HIL_STATE, seq, FW_E_RANGE, 0, 0.0f, (float)nx);
         return;
     }
-    memset(&s, 0, sizeof s);
-    s.step = mem.m.steps;
-    s.model = h.model;
-    s.n = mem.m.n;
-    s.nx = nx;
-    s.x_off = off;
-    s.x_count = (uint8_t)(nx - off < FW_HIL_STATE_CHUNK ? nx - off : FW_HIL_STATE_CHUNK);
-    s.slip_dir = mem.m.slip_dir;
-    s.stuck = mem.m.stuck;
-    s.running = h.running;
-    s.turns = mem.m.turns;
-    s.u = mem.m.u;
-    s.normal = mem.m.normal;
-    memcpy(s.x, &mem.m.x[off], s.x_count * sizeof(float));
-    proto_ack(FW_CMD_HIL_STATE, seq, &s, sizeof s);
+    memset(&r, 0, sizeof r);
+    r.cmd = FW_CMD_HIL_STATE;
+    r.s.step = mem.m.steps;
+    r.s.model = h.model;
+    r.s.n = mem.m.n;
+    r.s.nx = nx;
+    r.s.x_off = off;
+    r.s.x_count = (uint8_t)(nx - off < FW_HIL_STATE_CHUNK ? nx - off : FW_HIL_STATE_CHUNK);
+    r.s.slip_dir = mem.m.slip_dir;
+    r.s.stuck = mem.m.stuck;
+    r.s.running = h.running;
+    r.s.turns = mem.m.turns;
+    r.s.u = mem.m.u;
+    r.s.normal = mem.m.normal;
+    memcpy(r.s.x, &mem.m.x[off], r.s.x_count * sizeof(float));
+    proto_ack_whole(seq, &r, sizeof r);
 }
 
 void hil_command(uint8_t id, uint8_t seq, const uint8_t *pl)

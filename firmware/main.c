@@ -29,20 +29,6 @@
 #include "motor.h"
 #endif
 
-fw_state g;
-
-uint16_t state_flags(void)
-{
-    uint16_t f = (uint16_t)(g.flags | g.since_frame);
-    if (g.streaming) f |= FW_F_STREAMING;
-#if !FW_BUILD_HIL
-    if (g.speed_loop) f |= FW_F_SPEED_LOOP;
-    if (g.force_loop) f |= FW_F_FORCE_LOOP;
-    if (g.saturated) f |= FW_F_SATURATED;
-#endif
-    return f;
-}
-
 #if FW_BUILD_HIL
 static void loop(void)
 {
@@ -65,7 +51,9 @@ static void loop(void)
             hil_step();
         }
         if (ms_tick) {
-            hil_safety(ms_now());
+            uint32_t now = ms_now();
+            hil_safety(now);
+            proto_tick(now);
         }
         if (uart_rx_pending()) {
             proto_poll(ms_now());
@@ -96,10 +84,11 @@ static void loop(void)
         wdt_reset();
         if (tick) {
             uint32_t now = ms_now();
-#ifdef FW_TEST_WDT_HANG /* test build only: hang once at 200 ms, the watchdog must reset */
+#ifdef FW_TEST_WDT_HANG /* test build only: hang once at FW_TEST_WDT_HANG ms, the watchdog
+                           must reset */
             {
                 static uint8_t hung __attribute__((section(".noinit")));
-                if (now == 200u && hung != 0xA5u) {
+                if (now == (uint32_t)FW_TEST_WDT_HANG && hung != 0xA5u) {
                     hung = 0xA5u;
                     for (;;) {
                     }
@@ -113,6 +102,7 @@ static void loop(void)
                 g.since_frame |= FW_F_OVERRUN;
             }
             last_ms = now;
+            proto_tick(now);
             t0 = ts_now();
             g.t_step_us = now * 1000u; /* the step's tick time: fixed step */
             g.steps++;

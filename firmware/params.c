@@ -9,9 +9,10 @@
 
 typedef struct {
     float def, lo, hi;
+    uint8_t when; /* fw_param_when */
 } param_def;
 
-#define PARAM_DEF(name, id, unit, d, l, h) {d, l, h},
+#define PARAM_DEF(name, id, unit, d, l, h, w) {d, l, h, w},
 static const param_def defs[FW_PARAM_COUNT] PROGMEM = {FW_PARAM_LIST(PARAM_DEF)};
 #undef PARAM_DEF
 
@@ -33,22 +34,39 @@ static void def_of(uint8_t id, param_def *d)
     memcpy_P(d, &defs[id], sizeof *d);
 }
 
-void params_range(uint8_t id, float *lo, float *hi)
+void params_range_in(const float *table, uint8_t id, float *lo, float *hi)
 {
     param_def d;
     def_of(id, &d);
     *lo = d.lo;
     *hi = d.hi;
     if (id == FW_P_SERVO_MIN_US) {
-        *hi = g_param[FW_P_SERVO_MAX_US];
+        *hi = table[FW_P_SERVO_MAX_US];
     } else if (id == FW_P_SERVO_MAX_US) {
-        *lo = g_param[FW_P_SERVO_MIN_US];
+        *lo = table[FW_P_SERVO_MIN_US];
     }
+}
+
+void params_range(uint8_t id, float *lo, float *hi)
+{
+    params_range_in(g_param, id, lo, hi);
+}
+
+uint8_t params_when(uint8_t id)
+{
+    return pgm_read_byte(&defs[id].when);
 }
 
 static uint8_t in_range(float v, float lo, float hi)
 {
     return v >= lo && v <= hi; /* false for NaN */
+}
+
+uint8_t params_valid_in(const float *table, uint8_t id)
+{
+    float lo, hi;
+    params_range_in(table, id, &lo, &hi);
+    return in_range(table[id], lo, hi);
 }
 
 uint8_t params_set(uint8_t id, float v)
@@ -79,12 +97,7 @@ uint8_t params_load(void)
     ok = im.magic == EE_MAGIC && im.version == FW_PROTOCOL_VERSION && im.count == FW_PARAM_COUNT &&
          im.crc == image_crc(&im);
     for (i = 0; ok && i < FW_PARAM_COUNT; i++) {
-        param_def d;
-        def_of(i, &d);
-        ok = in_range(im.v[i], d.lo, d.hi);
-    }
-    if (ok && im.v[FW_P_SERVO_MIN_US] > im.v[FW_P_SERVO_MAX_US]) {
-        ok = 0;
+        ok = params_valid_in(im.v, i); /* the pair SERVO_MIN_US <= SERVO_MAX_US included */
     }
     for (i = 0; i < FW_PARAM_COUNT; i++) {
         param_def d;

@@ -11,6 +11,7 @@
  *  rotor-1 encoder A / B     A1 / A2  PC1/2  PCINT9 / PCINT10 (PCINT1 vector, x4)
  *  status LED                D13      PB5    output
  *  control loop tick         -        -      Timer2 CTC, clk/64, OCR2A = 249: 1 kHz
+ *                                            (FW_RIG_CONTROL_HZ, protocol.h)
  *  edge timestamps           -        -      Timer1 count (2 MHz) + its overflow count
  */
 #ifndef FW_PINS_H
@@ -42,7 +43,6 @@
 #define PWM_TOP 255             /* Timer0 8-bit fast PWM */
 #define SERVO_TICKS_PER_US 2    /* Timer1 at 16 MHz / 8 */
 #define SERVO_PERIOD_TICKS 40000u /* ICR1 + 1: 20 ms */
-#define CONTROL_RATE_HZ 1000u
 #define ADC_VREF_V 5.0f
 #define ADC_COUNTS 1024
 

@@ -3,7 +3,11 @@
  * The firmware compiles it; the host reads it through cffi (preprocessed with
  * -DFW_CFFI=1), so frame layouts, ids and error codes are never re-typed.
  *
- * Framing: every packet is COBS-encoded and ends with a 0x00 delimiter.
+ * Framing: every packet is COBS-encoded between two 0x00 delimiters, one
+ * before it and one after it, so that a frame broken by a lost or damaged
+ * byte ends at the next frame's start instead of swallowing it. Empty frames
+ * (two delimiters in a row) are idle fill.
+ *   frame  = 0x00 | COBS(packet) | 0x00
  *   packet = id (u8) | seq (u8) | payload (0..FW_MAX_PAYLOAD bytes) | crc16 (u16 LE)
  * crc16 is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no
  * final xor) over id, seq and payload. All multi-byte fields little-endian;
@@ -13,6 +17,15 @@
  * one FW_MSG_ACK or FW_MSG_NACK carrying the command's id and seq. Telemetry
  * frames are sent unsolicited once streaming is on; their own seq counts
  * telemetry frames (mod 256) and the step counter inside detects losses.
+ *
+ * Repeats: a command frame identical to the last valid one (same id, seq and
+ * crc16), arriving within TIMEOUT_MS of it with no other valid frame in
+ * between, is a retry of a command whose reply was lost: a command that changes
+ * state is answered with the same reply again and not acted on twice
+ * (fw_status.repeats counts them); read-only commands (PING, VERSION, STATUS,
+ * GET_PARAM, HIL_STATE) and unknown ids are simply answered again (an unknown
+ * id never counts as the host alive, repeated or not). A host that retries
+ * resends the identical frame; a new command takes a new seq.
  */
 #ifndef FW_PROTOCOL_H
 #define FW_PROTOCOL_H
@@ -25,12 +38,14 @@
 #endif
 
 enum fw_limits {
-    FW_PROTOCOL_VERSION = 2,
+    FW_PROTOCOL_VERSION = 3,
     FW_MAX_PAYLOAD = 96,  /* bytes of payload in one packet */
     FW_MAX_PACKET = 100,  /* id + seq + payload + crc */
-    FW_MAX_FRAME = 102,   /* COBS-encoded packet + delimiter */
-    FW_KBAUD = 1000       /* UART rate in kbaud (1 Mbaud: 0 % error at 16 MHz with U2X);
+    FW_MAX_FRAME = 103,   /* delimiter + COBS-encoded packet + delimiter */
+    FW_KBAUD = 1000,      /* UART rate in kbaud (1 Mbaud: 0 % error at 16 MHz with U2X);
                              kbaud keeps the constant inside a 16-bit int */
+    FW_RIG_CONTROL_HZ = 1000 /* the rig image's control step rate (Timer2, pins.h): its
+                                telemetry rates are the divisors of it */
 };
 
 /* Command ids, host -> board. */
@@ -43,7 +58,8 @@ enum fw_cmd {
     FW_CMD_SET_FORCE = 0x06,   /* f32 brake normal-force set-point, N -> ACK f32 applied */
     FW_CMD_STREAM = 0x07,      /* fw_stream -> ACK fw_stream applied */
     FW_CMD_GET_PARAM = 0x08,   /* u8 fw_param id -> ACK fw_param_value */
-    FW_CMD_SET_PARAM = 0x09,   /* fw_param_value -> ACK fw_param_value applied */
+    FW_CMD_SET_PARAM = 0x09,   /* fw_param_value -> ACK fw_param_value applied (the checks of
+                                  SET_PARAMS, for one parameter) */
     FW_CMD_SAVE_PARAMS = 0x0A, /* -> ACK (parameters and calibration written to EEPROM) */
     FW_CMD_CAL_TARE = 0x0B,    /* -> ACK f32 new zero offset, ADC counts */
     FW_CMD_CAL_GAIN = 0x0C,    /* f32 known load now on the sensor, N -> ACK f32 gain, N/count */
@@ -53,7 +69,9 @@ enum fw_cmd {
     FW_CMD_HIL_CONFIG = 0x0F,  /* fw_hil_config -> ACK fw_hil_config applied; model at rest, paused */
     FW_CMD_HIL_RUN = 0x10,     /* u32 steps: 0 pause, FW_HIL_RUN_FREE run on, else run that many
                                   then pause -> ACK fw_hil_run */
-    FW_CMD_HIL_STATE = 0x11    /* u8 offset into x -> ACK fw_hil_state (the state now) */
+    FW_CMD_HIL_STATE = 0x11,   /* u8 offset into x -> ACK fw_hil_state (the state now) */
+    FW_CMD_SET_PARAMS = 0x12   /* 1..FW_PARAM_COUNT fw_param_value, each id once -> ACK u8 count:
+                                  all applied, or none (NACK names the first refused id) */
 };
 
 /* Message ids, board -> host. */
@@ -73,7 +91,10 @@ enum fw_error {
     FW_E_BAD_FRAME = 5,   /* COBS decoding failed or packet too long/short */
     FW_E_STATE = 6,       /* not allowed now (wrong mode, safety trip active) */
     FW_E_EEPROM = 7,      /* EEPROM write or verify failed */
-    FW_E_UNKNOWN_PARAM = 8
+    FW_E_UNKNOWN_PARAM = 8,
+    FW_E_LIMIT = 9        /* a limit below a running set-point (MAX_FORCE under the force
+                             loop's, OVERSPEED_RPM under the speed loop's): lo .. hi is
+                             the range allowed now; lower the set-point first */
 };
 
 enum fw_mode {
@@ -113,7 +134,8 @@ enum fw_flag {
     FW_F_EEPROM_DEFAULTS = 1u << 5, /* EEPROM was corrupt at boot: defaults in use */
     FW_F_OVERRUN = 1u << 6,      /* a control step overran its period since the last frame */
     FW_F_TX_DROP = 1u << 7,      /* telemetry frames dropped (TX buffer full) since the last */
-    FW_F_SATURATED = 1u << 8     /* a control output is at its limit */
+    FW_F_SATURATED = 1u << 8,    /* a control output is at its limit */
+    FW_F_RX_OVERFLOW = 1u << 9   /* received bytes lost (RX buffer full) since the last frame */
 };
 
 /* Reset causes (MCUSR bits, as reported). */
@@ -124,26 +146,34 @@ enum fw_reset {
     FW_RESET_WATCHDOG = 1u << 3
 };
 
-/* Parameters settable with FW_CMD_SET_PARAM and stored by FW_CMD_SAVE_PARAMS.
- * X(name, id, unit, default, min, max): one list for the firmware's table and
- * the host's names (the host compiles it through cffi). */
-#define FW_PARAM_LIST(X)                                                          \
-    X(SPEED_KP, 0, "duty/RPM", 0.004f, 0.0f, 1.0f)                                 \
-    X(SPEED_KI, 1, "duty/(RPM s)", 0.02f, 0.0f, 10.0f)                             \
-    X(SPEED_RAMP, 2, "RPM/s", 200.0f, 1.0f, 1.0e4f)                                \
-    X(FORCE_KP, 3, "us/N", 10.0f, 0.0f, 200.0f)                                    \
-    X(FORCE_KI, 4, "us/(N s)", 300.0f, 0.0f, 2000.0f)                              \
-    X(SERVO_MIN_US, 5, "us", 1000.0f, 500.0f, 2500.0f)                             \
-    X(SERVO_MAX_US, 6, "us", 2000.0f, 500.0f, 2500.0f)                             \
-    X(FORCE_OFFSET, 7, "ADC counts", 0.0f, -1024.0f, 1024.0f)                      \
-    X(FORCE_GAIN, 8, "N/count", 0.05f, 1.0e-5f, 10.0f)                             \
-    X(CPR_MOTOR, 9, "counts/rev", 2048.0f, 4.0f, 65535.0f)                         \
-    X(CPR_ROTOR, 10, "counts/rev", 2048.0f, 4.0f, 65535.0f)                        \
-    X(TIMEOUT_MS, 11, "ms", 500.0f, 20.0f, 60000.0f)                               \
-    X(OVERSPEED_RPM, 12, "RPM", 300.0f, 1.0f, 2000.0f)                             \
-    X(MAX_FORCE, 13, "N", 30.0f, 0.0f, 200.0f)
+/* When a parameter may change (FW_PARAM_LIST's last column). */
+enum fw_param_when {
+    FW_PW_LIVE = 0, /* any time: gains, timeouts, limits (not below a running set-point) */
+    FW_PW_IDLE = 1  /* only with the motor and both loops off (HIL: paused), else FW_E_STATE:
+                       what the measurements mean (calibration, encoder resolution) and the
+                       servo's travel; a change under a running loop would move the rig */
+};
 
-#define FW_PARAM_ENUM(name, id, unit, def, lo, hi) FW_P_##name = id,
+/* Parameters settable with FW_CMD_SET_PARAM(S) and stored by FW_CMD_SAVE_PARAMS.
+ * X(name, id, unit, default, min, max, when): one list for the firmware's table
+ * and the host's names (the host compiles it through cffi). */
+#define FW_PARAM_LIST(X)                                                          \
+    X(SPEED_KP, 0, "duty/RPM", 0.004f, 0.0f, 1.0f, FW_PW_LIVE)                     \
+    X(SPEED_KI, 1, "duty/(RPM s)", 0.02f, 0.0f, 10.0f, FW_PW_LIVE)                 \
+    X(SPEED_RAMP, 2, "RPM/s", 200.0f, 1.0f, 1.0e4f, FW_PW_LIVE)                    \
+    X(FORCE_KP, 3, "us/N", 10.0f, 0.0f, 200.0f, FW_PW_LIVE)                        \
+    X(FORCE_KI, 4, "us/(N s)", 300.0f, 0.0f, 2000.0f, FW_PW_LIVE)                  \
+    X(SERVO_MIN_US, 5, "us", 1000.0f, 500.0f, 2500.0f, FW_PW_IDLE)                 \
+    X(SERVO_MAX_US, 6, "us", 2000.0f, 500.0f, 2500.0f, FW_PW_IDLE)                 \
+    X(FORCE_OFFSET, 7, "ADC counts", 0.0f, -1024.0f, 1024.0f, FW_PW_IDLE)          \
+    X(FORCE_GAIN, 8, "N/count", 0.05f, 1.0e-5f, 10.0f, FW_PW_IDLE)                 \
+    X(CPR_MOTOR, 9, "counts/rev", 2048.0f, 4.0f, 65535.0f, FW_PW_IDLE)             \
+    X(CPR_ROTOR, 10, "counts/rev", 2048.0f, 4.0f, 65535.0f, FW_PW_IDLE)            \
+    X(TIMEOUT_MS, 11, "ms", 500.0f, 20.0f, 60000.0f, FW_PW_LIVE)                   \
+    X(OVERSPEED_RPM, 12, "RPM", 300.0f, 1.0f, 2000.0f, FW_PW_LIVE)                 \
+    X(MAX_FORCE, 13, "N", 30.0f, 0.0f, 200.0f, FW_PW_LIVE)
+
+#define FW_PARAM_ENUM(name, id, unit, def, lo, hi, when) FW_P_##name = id,
 enum fw_param { FW_PARAM_LIST(FW_PARAM_ENUM) FW_PARAM_COUNT };
 #undef FW_PARAM_ENUM
 
@@ -174,7 +204,9 @@ typedef struct FW_PACKED {
     uint8_t cmd;    /* id of the rejected command (0 when the header was not trusted) */
     uint8_t error;  /* fw_error */
     uint8_t field;  /* parameter id or payload field index the error is about */
-    float lo, hi;   /* allowed range for FW_E_RANGE, else 0 */
+    float lo, hi;   /* what is allowed: the range (FW_E_RANGE, FW_E_LIMIT), the payload
+                       lengths (FW_E_BAD_LENGTH), the parameter ids (FW_E_UNKNOWN_PARAM);
+                       else 0 */
 } fw_nack;
 
 typedef struct FW_PACKED {
@@ -189,6 +221,8 @@ typedef struct FW_PACKED {
     uint16_t worst_step_cycles; /* longest control step, CPU cycles */
     float speed_setpoint_rpm;
     float force_setpoint_n;
+    uint16_t rx_overflows; /* received bytes lost because the RX buffer was full (wraps) */
+    uint16_t repeats;      /* repeated commands answered without acting again (wraps) */
 } fw_status;
 
 /* ---- HIL image ---------------------------------------------------------

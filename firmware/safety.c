@@ -15,7 +15,9 @@ static uint8_t mcusr_copy __attribute__((section(".noinit")));
 
 /* Runs before main: save and clear MCUSR, stop a watchdog left running by a
  * watchdog reset (it stays enabled across the reset). */
+#ifdef __AVR__ /* natively (tests/fuzz) an ordinary function, called by the harness */
 void safety_early(void) __attribute__((naked, used, section(".init3")));
+#endif
 void safety_early(void)
 {
     mcusr_copy = MCUSR;

@@ -47,6 +47,7 @@ typedef struct {
     uint32_t steps;
     uint16_t overruns;
     uint16_t rx_errors;
+    uint16_t repeats;   /* repeated commands answered from the kept reply */
     uint16_t tx_dropped;
     uint16_t worst_step_cycles;
     uint32_t last_cmd_ms;

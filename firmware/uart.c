@@ -21,6 +21,7 @@ volatile uint8_t uart_tx_ring[UART_TX_SIZE];
 #define tx_buf uart_tx_ring
 static volatile uint8_t tx_head, tx_tail;
 static volatile uint16_t rx_overflow;
+static volatile uint8_t rx_overflow_new;
 
 void uart_init(void)
 {
@@ -43,6 +44,7 @@ ISR(USART_RX_vect)
         rx_head = n;
     } else {
         rx_overflow++;
+        rx_overflow_new = 1;
     }
 }
 
@@ -101,5 +103,16 @@ uint16_t uart_rx_overflows(void)
 {
     uint16_t v;
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { v = rx_overflow; }
+    return v;
+}
+
+uint8_t uart_rx_overflowed(void)
+{
+    uint8_t v;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+    {
+        v = rx_overflow_new;
+        rx_overflow_new = 0;
+    }
     return v;
 }

@@ -23,4 +23,6 @@ uint8_t uart_tx_head(void);
 void uart_tx_commit(uint8_t new_head);
 /* RX bytes lost because the RX ring was full (wraps). */
 uint16_t uart_rx_overflows(void);
+/* 1 when bytes were lost since the last call. */
+uint8_t uart_rx_overflowed(void);
 #endif

@@ -32,7 +32,8 @@ hash_files() {
 
 # ---------------------------------------------------------------- 1. apt ----
 APT_PKGS=(gcc-avr avr-libc binutils-avr avrdude simavr libsimavr-dev libelf-dev
-          pkg-config build-essential python3 python3-venv python3-dev)
+          pkg-config build-essential python3 python3-venv python3-dev
+          clang libclang-rt-14-dev)
 
 missing=()
 installed="$(dpkg-query -W -f='${Package} ${db:Status-Abbrev}\n' "${APT_PKGS[@]}" 2>/dev/null || true)"

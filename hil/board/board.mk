@@ -54,10 +54,10 @@ bench: $(HIL_HEX) $(OUT)/bin/simboard
 board-test: setup $(FW_HEX) $(FW_OUT)/rig_wdt_test.elf $(HIL_HEX) $(FW_OUT)/hil_perturbed.elf $(OUT)/bin/simboard
 	$(VENV)/bin/pytest -q tests/board
 
-# test build: hangs once at 200 ms so that the watchdog resets it
+# test build: hangs once at 3 s (in the middle of a run) so that the watchdog resets it
 $(FW_OUT)/rig_wdt_test.elf: $(FW_SRCS) $(FW_HDRS) $(FW_FLAGS_STAMP) | setup
 	@mkdir -p $(@D)
-	avr-gcc $(FW_CFLAGS) -DFW_TEST_WDT_HANG=1 -o $@ $(FW_SRCS) $(FW_LDFLAGS)
+	avr-gcc $(FW_CFLAGS) -DFW_TEST_WDT_HANG=3000 -o $@ $(FW_SRCS) $(FW_LDFLAGS)
 
 # test build: reports protocol version 99, so that the host's version check can be seen to fire
 $(FW_OUT)/rig_proto_test.elf: $(FW_SRCS) $(FW_HDRS) $(FW_FLAGS_STAMP) | setup

@@ -18,6 +18,7 @@
 #include <math.h>
 #include <poll.h>
 #include <pty.h>
+#include <sys/mman.h>
 #include <sys/prctl.h>
 #include <signal.h>
 #include <stdarg.h>
@@ -91,7 +92,8 @@ static void out_put(uint8_t b)
 }
 
 /* ---- link fault injection (board -> host) ---------------------------------
- * A frame is the bytes up to and including a 0x00 delimiter. Frames are
+ * A frame is the bytes up to and including a 0x00 delimiter (a lone 0x00, the
+ * leading delimiter of every frame, is idle fill and passes as it is). Frames are
  * counted (only those whose first byte after the COBS code is --fault-msg, when
  * given); every --drop-tx-frame-every N-th counted frame is not sent, every
  * --corrupt-tx-every N-th has one bit flipped in a COBS data byte (never into a
@@ -122,6 +124,11 @@ static void fault_frame_end(void)
 {
     size_t i;
     int drop = 0, corrupt = 0, lose_byte = 0;
+    if (fbuf_len == 1) { /* a lone delimiter (a frame's leading one): idle fill, no frame */
+        out_put(0);
+        fbuf_len = 0;
+        return;
+    }
     f_frames++;
     /* COBS: fbuf[0] is a code byte; the packet's first byte (its id) follows it
      * unless the code is 1 (then that byte is 0) */
@@ -261,9 +268,37 @@ static double wall_since(const struct timespec *t0)
     return (double)(t.tv_sec - t0->tv_sec) + 1e-9 * (double)(t.tv_nsec - t0->tv_nsec);
 }
 
+/* --clock FILE: the board's clock for the host, two little-endian u64 in a
+ * shared mapping: simulated cycles and cycles per second (written at each
+ * pump, every PUMP_US of simulated time; 8-byte aligned stores do not tear). */
+static volatile uint64_t *g_clock;
+
+static int clock_open(const char *path)
+{
+    int fd = open(path, O_RDWR | O_CREAT | O_TRUNC, 0644);
+    void *m;
+    if (fd < 0 || ftruncate(fd, 2 * sizeof(uint64_t)) != 0) {
+        fprintf(stderr, "simboard: cannot create %s: %s\n", path, strerror(errno));
+        if (fd >= 0) close(fd);
+        return -1;
+    }
+    m = mmap(NULL, 2 * sizeof(uint64_t), PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+    close(fd);
+    if (m == MAP_FAILED) {
+        fprintf(stderr, "simboard: cannot map %s: %s\n", path, strerror(errno));
+        return -1;
+    }
+    g_clock = m;
+    return 0;
+}
+
 static avr_cycle_count_t pump_timer(avr_t *a, avr_cycle_count_t when, void *param)
 {
     (void)param;
+    if (g_clock) {
+        g_clock[1] = a->frequency;
+        g_clock[0] = a->cycle;
+    }
     pty_pump();
     if (g_realtime) {
         double sim = (double)(a->cycle - cycle0) / (double)a->frequency;
@@ -568,6 +603,7 @@ static void usage(FILE *f)
           "  --pc-histogram F  at exit, write \"byte_address cycles\" per instruction to F (profiling)\n"
           "  --quiet           only errors on stderr\n"
           "  --eeprom FILE     EEPROM image: loaded at start when FILE exists, written at exit\n"
+          "  --clock FILE      publish the simulated clock in FILE (u64 cycles, u64 cycles/s)\n"
           "  --drop-tx-frame-every N  link fault: do not send every N-th board frame\n"
           "  --corrupt-tx-every N     link fault: flip one bit in every N-th board frame\n"
           "  --drop-tx-byte-every N   link fault: lose one byte of every N-th board frame\n"
@@ -589,7 +625,8 @@ static void usage(FILE *f)
 
 int main(int argc, char **argv)
 {
-    const char *path = NULL, *link_path = NULL, *pc_hist_path = NULL, *eeprom_path = NULL;
+    const char *path = NULL, *link_path = NULL, *pc_hist_path = NULL, *eeprom_path = NULL,
+               *clock_path = NULL;
     unsigned long long max_cycles = 0;
 #ifdef HAVE_PLANT
     const char *effects_path = NULL, *truth_path = NULL;
@@ -613,6 +650,9 @@ int main(int argc, char **argv)
             pc_hist_path = argv[i];
         } else if (!strcmp(a, "--quiet")) {
             g_quiet = 1;
+        } else if (!strcmp(a, "--clock")) {
+            if (++i >= argc) goto bad;
+            clock_path = argv[i];
         } else if (!strcmp(a, "--eeprom")) {
             if (++i >= argc) goto bad;
             eeprom_path = argv[i];
@@ -699,6 +739,10 @@ int main(int argc, char **argv)
      * 10-20x slower whenever a motor encoder line was low */
     avr_extint_set_strict_lvl_trig(avr, 0, 0);
     avr_extint_set_strict_lvl_trig(avr, 1, 0);
+
+    if (clock_path && clock_open(clock_path) != 0) {
+        return RC_USAGE;
+    }
 
     /* --eeprom: the image a real board keeps across power cycles (a missing
      * file is a blank EEPROM, 0xFF, as simavr starts with) */

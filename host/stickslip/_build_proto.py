@@ -6,7 +6,7 @@ The cdef is the output of the C preprocessor on ``firmware/protocol.h`` with
 id, error code, flag and limit is read from the header, never re-typed.
 
 A small C source compiled into the module expands ``FW_PARAM_LIST`` into a const
-table of {id, name, unit, default, min, max}, so parameter names, units and ranges
+table of {id, name, unit, default, min, max, when}, so parameter names, units and ranges
 also come from the header. The module carries a hash of protocol.h so that a
 build older than the header is detected (:mod:`stickslip.protocol` warns).
 
@@ -39,6 +39,7 @@ typedef struct {
     const char *name;
     const char *unit;
     float def, lo, hi;
+    uint8_t when;
 } fw_host_param_info;
 const fw_host_param_info *fw_host_param_table(void);
 int fw_host_param_table_len(void);
@@ -53,9 +54,10 @@ typedef struct {
     const char *name;
     const char *unit;
     float def, lo, hi;
+    uint8_t when;
 } fw_host_param_info;
 
-#define FW_HOST_PARAM_ROW(name, id, unit, def, lo, hi) {id, #name, unit, def, lo, hi},
+#define FW_HOST_PARAM_ROW(name, id, unit, def, lo, hi, when) {id, #name, unit, def, lo, hi, when},
 static const fw_host_param_info fw_host_params[] = { FW_PARAM_LIST(FW_HOST_PARAM_ROW) };
 #undef FW_HOST_PARAM_ROW
 

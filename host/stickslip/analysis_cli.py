@@ -22,6 +22,7 @@ import numpy as np
 
 from . import analysis, analysis_plots
 from .cli_common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, error
+from .recorder import RecordingError
 
 NPZ_KEYS = ("t", "w", "phi", "w_last")
 
@@ -116,6 +117,7 @@ class _Run:
     t_from: float                # analysis from here (last set-point change), s
     setpoint: dict[str, Any]
     title: str
+    frames_lost: int = 0         # recordings: by the gaps of the step counter
 
 
 def _from_npz(path: Path) -> _Run:
@@ -158,7 +160,7 @@ def _from_recording(path: Path) -> _Run:
     w_m = rec["w_motor"].astype(float)
     return _Run("recording", a["t"], rec["w_rotor"].astype(float), a["twist"], w_m,
                 "motor speed [rad/s]", w_m, a["stuck"], float(last.get("t", a["t"][0])),
-                sp, title)
+                sp, title, rec.frames_lost)
 
 
 def _load(src: Path) -> _Run:
@@ -195,6 +197,7 @@ def analyse_run(run: _Run, limit: float, n_cycles: int) -> tuple[dict[str, Any],
     bif = analysis.bifurcation_points(t, w, t_start=t0, section=run.twist[seg])
     summary = {
         "source_kind": run.kind,
+        "frames_lost": run.frames_lost,
         "setpoint": run.setpoint,
         "steady_state": {"detected": detected, "t_start_s": t0,
                          "analysed_s": float(t[-1] - t0)},
@@ -261,7 +264,10 @@ def _analyze(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     try:
         run = _load(src)
-    except (ValueError, KeyError, OSError, json.JSONDecodeError) as e:
+    except RecordingError as e:          # it names the file, row and column
+        _err("analyze", str(e))
+        return EXIT_USAGE
+    except (ValueError, KeyError, OSError) as e:
         _err("analyze", f"{src}: {e}")
         return EXIT_USAGE
     if int(np.sum(run.t >= run.t_from)) < 64:

@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from .cli_common import EXIT_USAGE, error
+from .cli_common import EXIT_USAGE, error, number_in
+from .link import DEFAULT_RETRIES, DEFAULT_TIMEOUT_S
 from .sim import DS2Params, DSNParams, Model, ParameterError, RigParams, SimSettings
 
 RPM = np.pi / 30  # rad/s per RPM
@@ -81,6 +82,9 @@ def _parser() -> argparse.ArgumentParser:
     from . import gap_cli
 
     gap_cli.add_parser(sub)
+    from . import faultlink_cli
+
+    faultlink_cli.add_parser(sub)
     return ap
 
 
@@ -173,6 +177,10 @@ def main(argv: list[str] | None = None) -> int:
         from . import gap_cli
 
         return gap_cli.command(args)
+    if args.command == "relay":
+        from . import faultlink_cli
+
+        return faultlink_cli.command(args)
     if args.command == "sweep-plot":
         from . import sweep_plot
 
@@ -230,6 +238,31 @@ def _board_parsers(sub: argparse._SubParsersAction) -> None:
                    help="recording directory (default out/runs/<file stem>-<UTC time>)")
     r.add_argument("--check", action="store_true",
                    help="only validate the file (no board needed)")
+    r.add_argument("--allow-defaults", action="store_true",
+                   help="run even when the board reports its EEPROM defaults "
+                        "(FW_F_EEPROM_DEFAULTS: calibration lost or never saved)")
+
+    pa = sub.add_parser("params", help="read, set and save a board's parameters",
+                        description="Print the board's parameters; --set NAME=VALUE (repeatable) "
+                                    "sets several at once: the board applies all of them or "
+                                    "none. --save writes them (and the calibration) to its "
+                                    "EEPROM. Names, units and ranges come from protocol.h; "
+                                    "some only change while the motor and loops are off.")
+    _add_board_args(pa)
+    pa.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a parameter to set (repeatable)")
+    pa.add_argument("--save", action="store_true", help="save to the board's EEPROM")
+
+    ca = sub.add_parser("calibrate", help="zero the force sensor or find its gain",
+                        description="--tare: the force sensor's zero from the current reading "
+                                    "(brake released, nothing on the sensor). --load N: its "
+                                    "gain from N newtons now on the sensor. Only with the motor "
+                                    "and loops off. --save writes the result to the EEPROM.")
+    _add_board_args(ca)
+    cg = ca.add_mutually_exclusive_group(required=True)
+    cg.add_argument("--tare", action="store_true", help="zero the sensor")
+    cg.add_argument("--load", type=float, metavar="N", help="known load on the sensor, N")
+    ca.add_argument("--save", action="store_true", help="save to the board's EEPROM")
 
 
 def _add_board_args(p: argparse.ArgumentParser) -> None:
@@ -239,7 +272,12 @@ def _add_board_args(p: argparse.ArgumentParser) -> None:
                    help="start the simulated board (out/bin/simboard running out/firmware/rig.elf)")
     p.add_argument("--sim-effects", type=Path, default=None, metavar="INI",
                    help="--sim: the virtual rig's real-world effects (hil/plant/README.md)")
-    p.add_argument("--timeout", type=float, default=0.5, help="reply timeout, s (default 0.5)")
+    p.add_argument("--timeout", type=number_in(0.001, 60.0), default=DEFAULT_TIMEOUT_S,
+                   help="reply timeout per attempt, s, on the wall clock and (--sim) the board's "
+                        "(default %(default)s)")
+    p.add_argument("--retries", type=number_in(0, 100, integer=True), default=DEFAULT_RETRIES,
+                   help="resend a command this often when its reply is lost (default "
+                        "%(default)s)")
 
 
 if __name__ == "__main__":

@@ -76,6 +76,8 @@ def _load(paths: Sequence[Path], force: str, force_smooth: float) -> list[E.FitR
     for p in paths:
         try:
             rec = recorder.load(p)
+        except recorder.RecordingError as e:     # it names the file, row and column
+            raise E.EstimateError(str(e)) from None
         except (OSError, ValueError, KeyError) as e:
             raise E.EstimateError(f"recording {p}: cannot read it ({e})") from None
         runs.append(E.FitRun.from_recording(p.name, rec, force, force_smooth))

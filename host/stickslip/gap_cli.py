@@ -69,6 +69,9 @@ def _export(args: argparse.Namespace) -> int:
     for p in args.export_csv:
         try:
             rec = recorder.load(p)
+        except recorder.RecordingError as e:     # it names the file, row and column
+            _err(str(e))
+            return EXIT_USAGE
         except (OSError, ValueError, KeyError) as e:
             _err(f"recording {p}: cannot read it ({e})")
             return EXIT_USAGE
@@ -159,8 +162,17 @@ def command(args: argparse.Namespace) -> int:
     for p in args.recordings:       # none with --csv
         try:
             runs.append(GR.run_from_recording(p.name, recorder.load(p)))
+        except recorder.RecordingError as e:     # it names the file, row and column
+            _err(str(e))
+            return EXIT_USAGE
         except (OSError, ValueError, KeyError) as e:
             _err(f"recording {p}: cannot read it ({e})")
+            return EXIT_USAGE
+    for src, run in zip([*(args.csv or []), *args.recordings], runs):
+        try:
+            GR.check_run_length(run)
+        except ValueError as e:
+            _err(f"{src}: too short for the diagnosis: {e}")
             return EXIT_USAGE
     lib = [e for e in GR.library() if e.name not in set(args.exclude)]
     blind = None

@@ -12,23 +12,26 @@ stand in for a speed output: the speed is then derived as our own recordings'
 (:func:`stickslip.gap_rig.encoder_speed`).
 
 Bad input is refused with the field named, never clamped or dropped: unknown
-units, channels, keys or columns, missing or non-finite values (with the line
-number), time stamps that do not increase or are not uniform within the
-declared tolerance (no resampling: the samples must be uniform as recorded).
+units, channels, keys or columns, numbers of the map outside their plausible
+range (:data:`LIMITS`, :data:`NOISE_MAX_SI`: a wrong unit or a typo, not a
+sensor), missing or non-finite values (with the line number), time stamps that
+do not increase or are not uniform within the declared tolerance (no
+resampling: the samples must be uniform as recorded).
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
+from . import docfile
 from . import gap_rig as GR
 from . import recorder
 from .gap import GapRun
@@ -48,12 +51,16 @@ UNITS: dict[str, tuple[str, float]] = {
 TIME_TOLERANCE = 0.01
 CHANNEL_KEYS = ("column", "unit", "scale", "offset", "cpr", "noise_sd", "resolution")
 NOISE_KEYS = ("noise_sd", "resolution")
-#: the numbers of a channel table and what they must satisfy
-_RULES: dict[str, tuple[str, Callable[[float], bool]]] = {
-    "scale": ("not 0", lambda v: v != 0), "offset": ("any", lambda v: True),
-    "noise_sd": (">= 0", lambda v: v >= 0), "resolution": ("> 0", lambda v: v > 0),
-    "cpr": ("> 0", lambda v: v > 0), "rate_hz": ("> 0", lambda v: v > 0),
-    "tolerance": ("> 0", lambda v: v > 0)}
+#: the plausible range of each number of a channel or time table (inclusive;
+#: scale by magnitude, either sign): outside it is a wrong unit or a typo
+LIMITS: dict[str, tuple[float, float]] = {
+    "scale": (1e-9, 1e9), "offset": (-1e9, 1e9), "cpr": (1.0, 1e7), "rate_hz": (0.1, 1e6),
+    "tolerance": (1e-6, 0.5)}
+_MEANING = {"cpr": " counts per revolution", "rate_hz": " Hz",
+            "tolerance": " (a fraction of the median time step)"}
+#: the largest declared noise sd or resolution of a sensor, SI, per quantity (one
+#: revolution, ~9500 rpm, 100 kN, the full duty); resolutions down to 1e-9 of it
+NOISE_MAX_SI = {"angle": 2.0 * math.pi, "speed": 1e3, "force": 1e5, "ratio": 1.0, "time": 1.0}
 
 
 class CsvRunError(ValueError):
@@ -132,11 +139,21 @@ class ChannelMap:
 
 
 def _number(where: str, key: str, v: Any) -> float:
-    rule, ok = _RULES[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise CsvRunError(f"{where}.{key} = {v!r}: allowed a finite number ({rule})")
-    if not ok(v):
-        raise CsvRunError(f"{where}.{key} = {v!r}: allowed {rule}")
+    lo, hi = LIMITS[key]
+    allowed = (f"allowed a number with {lo:g} <= |scale| <= {hi:g}" if key == "scale"
+               else f"allowed {lo:g}..{hi:g}{_MEANING.get(key, '')}")
+    if not docfile.is_number(v) or not (lo <= (abs(v) if key == "scale" else v) <= hi):
+        raise CsvRunError(f"{where}.{key} = {docfile.show(v)}: {allowed}")
+    return float(v)
+
+
+def _noise(where: str, key: str, v: Any, quantity: str, unit: str, factor: float) -> float:
+    """A declared noise sd (>= 0) or resolution (> 0) in ``unit``, within NOISE_MAX_SI."""
+    hi = NOISE_MAX_SI[quantity] / factor
+    lo = 0.0 if key == "noise_sd" else 1e-9 * hi
+    if not docfile.is_number(v) or not lo <= v <= hi:
+        raise CsvRunError(f"{where}.{key} = {docfile.show(v)}: allowed {lo:g}..{hi:g} {unit} "
+                          f"(up to {NOISE_MAX_SI[quantity]:g} in SI for a {quantity})")
     return float(v)
 
 
@@ -171,7 +188,8 @@ def _channel(where: str, name: str, quantity: str, t: Any) -> Channel:
     if unit != "count" and "cpr" in t:
         raise CsvRunError(f"{where}.cpr: only for unit 'count' (unit is {unit!r})")
     factor = 2.0 * np.pi / _number(where, "cpr", t["cpr"]) if unit == "count" else UNITS[unit][1]
-    opt = {k: _number(where, k, t[k]) for k in ("scale", "offset", *NOISE_KEYS) if k in t}
+    opt = {k: _number(where, k, t[k]) for k in ("scale", "offset") if k in t}
+    opt.update({k: _noise(where, k, t[k], quantity, unit, factor) for k in NOISE_KEYS if k in t})
     return Channel(name, column, unit, factor, **opt)
 
 
@@ -248,13 +266,12 @@ def _check_coverage(source: str, chans: Mapping[str, Channel], spec: ModelChanne
 
 
 def load_map(path: str | os.PathLike, spec: ModelChannels = RIG) -> ChannelMap:
-    """Read and check a channel map (TOML)."""
-    p = Path(path)
+    """Read and check a channel map (TOML, whatever the suffix)."""
     try:
-        doc = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise CsvRunError(f"{p}: not valid TOML ({e})") from None
-    return parse_map(doc, str(p), spec)
+        doc = docfile.read(path, "toml")
+    except docfile.DocumentError as e:
+        raise CsvRunError(str(e)) from None
+    return parse_map(doc.data, str(path), spec)
 
 
 # ---- the CSV ----------------------------------------------------------------------------
@@ -263,10 +280,17 @@ def load_map(path: str | os.PathLike, spec: ModelChannels = RIG) -> ChannelMap:
 def _columns(path: Path, wanted: dict[str, str]) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """The wanted columns (name -> the map field naming it) of a CSV file as
     floats (every cell finite), and each row's line number in the file."""
-    with open(path, newline="", encoding="utf-8-sig") as f:   # a spreadsheet's BOM
-        rd = csv.reader(f)
+    try:
+        raw = docfile.read_bytes(path, None)    # a regular file: never a device or a pipe
+        text = raw.decode("utf-8-sig")          # a spreadsheet's BOM
+    except docfile.DocumentError as e:
+        raise CsvRunError(str(e)) from None
+    except UnicodeDecodeError as e:
+        raise CsvRunError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    rd = csv.reader(io.StringIO(text, newline=""))
+    rows, lines = [], []
+    try:
         header = [h.strip() for h in next(rd, [])]
-        rows, lines = [], []
         for row in rd:
             if not row:              # a blank line holds no values
                 continue
@@ -275,6 +299,8 @@ def _columns(path: Path, wanted: dict[str, str]) -> tuple[dict[str, np.ndarray],
                                   f"has {len(header)}")
             rows.append(row)
             lines.append(rd.line_num)
+    except csv.Error as e:           # a NUL byte, a field beyond the csv module's limit
+        raise CsvRunError(f"{path} line {rd.line_num}: not readable as CSV ({e})") from None
     out = {}
     for c, by in wanted.items():
         if header.count(c) != 1:

@@ -38,6 +38,11 @@ H_MAX = 5e-4
 #: parameters that change the period (play, contact compliance); restarted,
 #: each segment is compared before its phase can drift.
 SHOOT_S = 0.5
+#: The shortest run the diagnosis takes: four restart windows (a fit or a score
+#: on fewer is one or two segments' phase), and twenty encoder-speed windows of
+#: samples (below that the derived speeds are mostly their own window's edges).
+MIN_RUN_S = 4 * SHOOT_S
+MIN_RUN_SAMPLES = 20 * WINDOW
 #: Base parameters re-fitted by default: the motor constant, the bit-side
 #: inertia and the pad's friction levels (static and kinetic).
 BASE_FIT = ("motor_Ke", "J_rotor1", "fric.mu_s", "fric.mu_c")
@@ -213,6 +218,15 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
     ]
 
 
+def check_run_length(run: GapRun) -> None:
+    """ValueError when the run is shorter than the diagnosis needs (MIN_RUN_S, MIN_RUN_SAMPLES)."""
+    if run.n < MIN_RUN_SAMPLES or run.n / run.rate_hz < MIN_RUN_S:
+        raise ValueError(f"{run.n} samples = {run.n / run.rate_hz:g} s at {run.rate_hz:g} Hz: "
+                         f"allowed at least {MIN_RUN_S:g} s ({MIN_RUN_S / SHOOT_S:g} restart "
+                         f"windows of {SHOOT_S:g} s) and at least {MIN_RUN_SAMPLES} samples "
+                         f"({MIN_RUN_SAMPLES // WINDOW} encoder-speed windows of {WINDOW})")
+
+
 def measured_states(run: GapRun, every: int) -> tuple[np.ndarray, np.ndarray] | None:
     """Restarts every ``every`` samples from the encoders (Model.run_modified's
     resets): before sample k the state at the end of sample k - 1, from the
@@ -339,5 +353,6 @@ def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dic
     return {}
 
 
-__all__ = ["BASE_FIT", "OUTPUTS", "RigEffect", "RigGapModel", "encoder_speed", "library",
-           "measured_states", "run_from_recording", "run_from_virtual", "signatures"]
+__all__ = ["BASE_FIT", "MIN_RUN_S", "MIN_RUN_SAMPLES", "OUTPUTS", "RigEffect", "RigGapModel",
+           "check_run_length", "encoder_speed", "library", "measured_states",
+           "run_from_recording", "run_from_virtual", "signatures"]

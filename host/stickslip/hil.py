@@ -25,7 +25,8 @@ from . import experiment as X
 from . import metrics as M
 from . import protocol as P
 from . import reference as R
-from .rig import Rig, unwrap_u32
+from .rig import Rig
+from .stream_counts import unwrap_u32
 from .sim import DS2Params, DSNParams, Model, ParameterError, RigParams, SimSettings
 
 L = P.lib
@@ -435,7 +436,7 @@ def one_step(run: HilRun) -> tuple[np.ndarray, int, int]:
 
 
 def _stats(t: np.ndarray, w: np.ndarray) -> M.LimitCycle:
-    return M.limit_cycle(t, w, fraction=0.5, stick_threshold=1e-3, prominence=0.05 * max(np.ptp(w), 1e-9))
+    return M.limit_cycle(t, w, fraction=0.5, stick_threshold=1e-3, prominence=0.05)
 
 
 def _rel(a: float, b: float) -> float:

@@ -9,9 +9,8 @@ from pathlib import Path
 from . import experiment as X
 from . import hil as H
 from . import hil_report
-from .board_cli import _board_errors, _err, _need_board, board_port
-from .cli_common import EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
-from .rig import Rig
+from .board_cli import _board_errors, _err, _need_board, connect
+from .cli_common import EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, number_in
 from .simboard import REPO
 
 DEFAULT_HIL_ELF = REPO / "out" / "firmware" / "hil.elf"
@@ -40,7 +39,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-reference", action="store_true",
                    help="skip the double-precision reference (faster)")
     p.add_argument("--out", type=Path, default=Path("out/hil"), help="report folder (default out/hil)")
-    p.add_argument("--timeout", type=float, default=1.0, help="reply timeout, s (default 1)")
+    p.add_argument("--timeout", type=number_in(0.001, 60.0), default=1.0,
+                   help="reply timeout per attempt, s (default 1)")
 
 
 @_board_errors
@@ -62,7 +62,7 @@ def command(args: argparse.Namespace) -> int:
             print(f"\r  hil: step {int(step)}/{int(of)} ({100 * step / of:3.0f} %)", end="",
                   file=sys.stderr, flush=True)
 
-    with board_port(args, args.elf, tuple(options)) as port, Rig(port, timeout=args.timeout) as rig:
+    with connect(args, args.elf, tuple(options)) as rig:
         run = H.run_scenario(rig, exp, progress=progress)
     print("", file=sys.stderr)
     c = H.compare(run, with_reference=not args.no_reference)

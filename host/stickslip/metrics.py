@@ -4,6 +4,13 @@ Used to compare the C model and the reference: period (from refined peak
 times of the speed, or from upward crossings of the mean with hysteresis),
 amplitude, severity (w_max - w_min) / (2 w_mean) and stick fraction, all over a
 steady-state window.
+
+Peaks of one cycle are at least half a period apart: a measured speed (the
+firmware's edge-timing estimate is quantised) has flat tops whose ripple gives
+several maxima a few ms apart, often of exactly equal height, so each has the
+full prominence and a prominence threshold alone counts them all. The
+limit-cycle period from the mean crossings with hysteresis (the band, 10 % of
+the range, is far above such ripple) sets that minimum separation.
 """
 
 from __future__ import annotations
@@ -70,16 +77,19 @@ def steady_window(
 
 
 def peak_times(
-    t: np.ndarray, w: np.ndarray, prominence: float = 0.5
+    t: np.ndarray, w: np.ndarray, prominence: float = 0.5, min_separation: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Times and values of the main maxima of w, refined by a parabola through
-    the three samples around each (``prominence``: fraction of max - min)."""
+    the three samples around each (``prominence``: fraction of max - min).
+    Of maxima closer than ``min_separation`` (s, as samples of the median step)
+    only the highest counts."""
     t = np.asarray(t, dtype=np.float64)
     w = np.asarray(w, dtype=np.float64)
     span = float(np.ptp(w)) if w.size else 0.0
     if w.size < 3 or span == 0.0:
         return np.empty(0), np.empty(0)
-    idx, _ = find_peaks(w, prominence=prominence * span)
+    distance = max(1.0, min_separation / float(np.median(np.diff(t))))
+    idx, _ = find_peaks(w, prominence=prominence * span, distance=distance)
     idx = idx[(idx > 0) & (idx < w.size - 1)]
     y0, y1, y2 = w[idx - 1], w[idx], w[idx + 1]
     den = y0 - 2.0 * y1 + y2
@@ -92,10 +102,11 @@ def peak_times(
 
 
 def period_from_peaks(
-    t: np.ndarray, w: np.ndarray, prominence: float = 0.5
+    t: np.ndarray, w: np.ndarray, prominence: float = 0.5, hysteresis: float = 0.1
 ) -> tuple[float, float, int]:
-    """(mean period, std of periods, number of periods) from refined peak times."""
-    tp, _ = peak_times(t, w, prominence)
+    """(mean period, std of periods, number of periods) from refined peak times,
+    at least half the crossings' period apart (see the module docstring)."""
+    tp, _ = peak_times(t, w, prominence, _separation(period_from_crossings(t, w, hysteresis)))
     if tp.size < 2:
         return float("nan"), float("nan"), 0
     d = np.diff(tp)
@@ -137,6 +148,11 @@ def period_from_crossings(t: np.ndarray, w: np.ndarray, hysteresis: float = 0.1)
     return float((tc[-1] - tc[0]) / (tc.size - 1))
 
 
+def _separation(period_crossings: float) -> float:
+    """The peaks' minimum separation: half the crossings' period (0 without one)."""
+    return 0.5 * period_crossings if np.isfinite(period_crossings) else 0.0
+
+
 def severity(w: np.ndarray) -> float:
     """(w_max - w_min) / (2 w_mean); nan when the mean is not positive."""
     w = np.asarray(w, dtype=np.float64)
@@ -161,7 +177,8 @@ def limit_cycle(
 ) -> LimitCycle:
     """All metrics of w(t) over the steady-state window (see steady_window)."""
     tw, ww = steady_window(t, w, t_start, fraction)
-    tp, wp = peak_times(tw, ww, prominence)
+    period_crossings = period_from_crossings(tw, ww, hysteresis)
+    tp, wp = peak_times(tw, ww, prominence, _separation(period_crossings))
     if tp.size >= 2:
         period = float((tp[-1] - tp[0]) / (tp.size - 1))
         period_std = float(np.diff(tp).std())
@@ -179,7 +196,7 @@ def limit_cycle(
     return LimitCycle(
         period=period,
         period_std=period_std,
-        period_crossings=period_from_crossings(tw, ww, hysteresis),
+        period_crossings=period_crossings,
         amplitude=amplitude,
         w_mean=w_mean,
         w_min=w_min,

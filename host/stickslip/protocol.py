@@ -10,7 +10,7 @@ algorithms the header describes in words:
   no final xor), over id, seq and payload;
 * :func:`cobs_encode` / :func:`cobs_decode` -- Consistent Overhead Byte Stuffing;
 * :func:`build_packet` / :func:`parse_packet` -- ``id | seq | payload | crc16 LE``;
-* :func:`encode_frame` -- COBS(packet) + 0x00;
+* :func:`encode_frame` -- 0x00 + COBS(packet) + 0x00;
 * :class:`FrameSplitter` -- incremental: bytes in, :class:`Packet` out, counting
   bad frames and CRC errors;
 * :func:`pack` / :func:`unpack` -- payload structs by C type name;
@@ -110,6 +110,7 @@ class ParamInfo:
     default: float
     lo: float
     hi: float
+    idle_only: bool = False  #: FW_PW_IDLE: the board refuses a change while anything runs
 
     def check(self, value: float) -> None:
         """ValueError naming the parameter, the value and the allowed range."""
@@ -132,7 +133,8 @@ def _load_params() -> tuple[ParamInfo, ...]:
     for i in range(lib.fw_host_param_table_len()):
         r = table[i]
         out.append(ParamInfo(int(r.id), ffi.string(r.name).decode(), ffi.string(r.unit).decode(),
-                             _f32(getattr(r, "def")), _f32(r.lo), _f32(r.hi)))
+                             _f32(getattr(r, "def")), _f32(r.lo), _f32(r.hi),
+                             int(r.when) == lib.FW_PW_IDLE))
     return tuple(out)
 
 
@@ -284,23 +286,22 @@ def parse_packet(raw: bytes) -> Packet:
 
 
 def encode_frame(pid: int, seq: int, payload: bytes = b"") -> bytes:
-    """The bytes to put on the wire: COBS(packet) + 0x00."""
-    return cobs_encode(build_packet(pid, seq, payload)) + b"\x00"
+    """The bytes to put on the wire: 0x00 + COBS(packet) + 0x00 (the leading
+    delimiter ends a frame that a lost byte left unfinished)."""
+    return b"\x00" + cobs_encode(build_packet(pid, seq, payload)) + b"\x00"
 
 
 def decode_frame(frame: bytes) -> Packet:
-    """One frame (with or without its trailing 0x00) back to a :class:`Packet`."""
-    if frame.endswith(b"\x00"):
-        frame = frame[:-1]
-    return parse_packet(cobs_decode(frame))
+    """One frame (with or without its delimiters) back to a :class:`Packet`."""
+    return parse_packet(cobs_decode(frame.strip(b"\x00")))
 
 
 class FrameSplitter:
     """Incremental decoder: :meth:`feed` bytes as they arrive, get whole packets.
 
-    Frames end at 0x00. Counters (never reset by themselves):
-    ``frames`` good packets, ``bad_frames`` COBS errors or bad lengths (a frame
-    longer than FW_MAX_FRAME is discarded up to the next delimiter),
+    Frames end at 0x00 (and start after one). Counters (never reset by
+    themselves): ``frames`` good packets, ``bad_frames`` COBS errors or bad
+    lengths (a frame longer than FW_MAX_FRAME is discarded up to the next delimiter),
     ``crc_errors``, ``bytes_in``. Empty frames (0x00 0x00) are idle fill and are
     not counted.
     """
@@ -343,7 +344,7 @@ class FrameSplitter:
         if self._overlong or not chunk:
             return
         self._buf += chunk
-        if len(self._buf) > MAX_FRAME - 1:  # the delimiter is not in the buffer
+        if len(self._buf) > MAX_FRAME - 2:  # the delimiters are not in the buffer
             self._overlong = True
             self._buf.clear()
 

@@ -17,6 +17,17 @@ A crash, SIGKILL or Ctrl-C loses at most the rows of the last flush interval:
 everything flushed is complete lines on disk. The reader drops a trailing
 partial line. Floats are written with 9 significant digits, so float32 values
 read back bit-exact.
+
+The reader (:func:`load`) checks what it reads and refuses anything else with
+a :class:`RecordingError` naming the file, and for data.csv the data row
+(1-based, after the column-name row; its line in the file is one more) and the
+column: the header's fields and types; numeric column dtypes only, and for
+recordings of the board's telemetry (every column a field of fw_telemetry or
+fw_hil_telemetry) the protocol's own dtype; every value a finite number, an
+integer within its dtype's range in integer columns; ``step`` and ``t_us``
+strictly increasing modulo 2^32 (they are uint32 counters and wrap: t_us every
+71.6 minutes); the rules are :mod:`stickslip.recording_checks`. Gaps in
+``step`` are frames lost, counted (:attr:`Recording.frames_lost`), not refused.
 """
 
 from __future__ import annotations
@@ -31,8 +42,14 @@ from typing import Any
 
 import numpy as np
 
+from . import docfile
+from .recording_checks import Column, RecordingError, check_header, check_values, locate
+from .stream_counts import step_losses
+
 FORMAT = "stickslip-recording"
 FORMAT_VERSION = 1
+#: header.json and footer.json are written by us: a few kB plus the schedule
+JSON_MAX_BYTES = 16 << 20
 
 
 def _fsync_dir(path: Path) -> None:
@@ -192,6 +209,13 @@ class Recording:
     def units(self) -> dict[str, str]:
         return {c["name"]: c["unit"] for c in self.header["columns"]}
 
+    @property
+    def frames_lost(self) -> int:
+        """Frames missing by the gaps of the step counter (0 without one)."""
+        if "step" not in (self.data.dtype.names or ()):
+            return 0
+        return step_losses(self.data["step"])["step_lost"]
+
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[name]
 
@@ -199,41 +223,101 @@ class Recording:
         return {n: self.data[n] for n in self.data.dtype.names}
 
 
-def load(path: str | os.PathLike) -> Recording:
-    """Read a recording (complete or cut short by a crash) back into numpy."""
-    p = Path(path)
-    header = json.loads((p / "header.json").read_text())
+def _json(path: Path, max_bytes: int | None = JSON_MAX_BYTES) -> Any:
+    try:
+        return docfile.read(path, "json", max_bytes).data
+    except docfile.DocumentError as e:
+        raise RecordingError(path, e.problem) from None
+
+
+def _header(path: Path) -> tuple[dict[str, Any], list[Column]]:
+    header = _json(path)
+    if not isinstance(header, dict):
+        raise RecordingError(path, f"a JSON object expected, got a {type(header).__name__}")
     if header.get("format") != FORMAT:
-        raise ValueError(f"{p}: not a {FORMAT} (format {header.get('format')!r})")
+        raise RecordingError(path, f"not a {FORMAT} (format {docfile.show(header.get('format'))})")
     if header.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{p}: format version {header.get('format_version')}, "
-                         f"this reader knows {FORMAT_VERSION}")
-    cols = header["columns"]
-    dtype = np.dtype([(c["name"], c["dtype"]) for c in cols])
-    raw = (p / "data.csv").read_bytes()
+        raise RecordingError(path, f"format version {docfile.show(header.get('format_version'))}"
+                                   f", this reader knows {FORMAT_VERSION}")
+    return header, check_header(path, header)
+
+
+def _data(path: Path, cols: list[Column]) -> tuple[np.ndarray, bool]:
+    """data.csv as a structured array (its trailing partial line dropped) and
+    whether there was one."""
+    try:
+        raw = docfile.read_bytes(path, None)
+    except docfile.DocumentError as e:
+        raise RecordingError(path, e.problem) from None
     partial = bool(raw) and not raw.endswith(b"\n")
     if partial:
         raw = raw[: raw.rfind(b"\n") + 1]
-    lines = raw.decode().splitlines()
-    names = lines[0].split(",") if lines else []
-    if names != [c["name"] for c in cols]:
-        raise ValueError(f"{p}/data.csv: columns {names} differ from header.json")
-    body = lines[1:]
-    data = np.zeros(len(body), dtype=dtype)
-    if body:
-        table = np.loadtxt(body, delimiter=",", dtype=np.float64, ndmin=2)
-        for j, c in enumerate(cols):
-            kind = dtype[c["name"]].kind
-            if kind in "iub":  # integers up to 2^53 are exact in float64
-                data[c["name"]] = np.rint(table[:, j]).astype(dtype[c["name"]])
-            else:
-                data[c["name"]] = table[:, j]
+    head = raw[: raw.find(b"\n")] if raw else b""
+    names = [n for n, _ in cols]
+    got = head.decode("utf-8", "replace").split(",") if head else []
+    if got != names:
+        raise RecordingError(path, f"columns {got} differ from header.json's {names}")
+    dtype = np.dtype([(n, dt) for n, dt in cols])
+    n_rows = int(np.count_nonzero(np.frombuffer(raw, np.uint8) == ord("\n"))) - 1
+    data = np.zeros(n_rows, dtype=dtype)
+    if not n_rows:
+        return data, partial
+    try:
+        table = np.loadtxt(io.BytesIO(raw), delimiter=",", dtype=np.float64, ndmin=2,
+                           comments=None, skiprows=1)
+    except ValueError:
+        table = None
+    if table is None or table.shape != (n_rows, len(cols)):   # loadtxt skips blank lines
+        raise locate(path, raw, cols)
+    by_column = np.ascontiguousarray(table.T)
+    check_values(path, raw, by_column, cols)
+    for n, x in zip(names, by_column):
+        data[n] = x
+    return data, partial
+
+
+def _events(path: Path, rows: int) -> list[dict[str, Any]]:
+    """events.jsonl's complete lines (a trailing partial one is dropped)."""
+    try:
+        raw = docfile.read_bytes(path, None)
+    except docfile.DocumentError as e:
+        raise RecordingError(path, e.problem) from None
     events = []
+    for k, line in enumerate(raw.split(b"\n")[:-1], 1):
+        try:
+            e = docfile.parse(line, path, "json")
+        except docfile.DocumentError as err:
+            raise RecordingError(path, f"line {k}: {err.problem}") from None
+        if not isinstance(e, dict):
+            raise RecordingError(path, f"line {k}: a JSON object expected, got "
+                                       f"{docfile.show(e)}")
+        row = e.get("row", 0)
+        if not docfile.is_int(row) or not 0 <= row <= rows:
+            raise RecordingError(path, f"line {k}: row = {docfile.show(row)}: allowed an "
+                                       f"integer 0..{rows} (the data rows before the event)")
+        if not isinstance(e.get("kind", ""), str):
+            raise RecordingError(path, f"line {k}: kind = {docfile.show(e['kind'])}: allowed "
+                                       "a string")
+        events.append(e)
+    return events
+
+
+def load(path: str | os.PathLike) -> Recording:
+    """Read a recording (complete or cut short by a crash) back into numpy,
+    checked (RecordingError, see the module's docstring)."""
+    p = Path(path)
+    header, cols = _header(p / "header.json")
+    data, partial = _data(p / "data.csv", cols)
     ev_path = p / "events.jsonl"
-    if ev_path.exists():
-        for line in ev_path.read_text().splitlines(keepends=True):
-            if line.endswith("\n"):
-                events.append(json.loads(line))
+    events = _events(ev_path, len(data)) if ev_path.exists() else []
     footer_path = p / "footer.json"
-    footer = json.loads(footer_path.read_text()) if footer_path.exists() else None
+    footer = _json(footer_path) if footer_path.exists() else None
+    if footer is not None:
+        if not isinstance(footer, dict):
+            raise RecordingError(footer_path, f"a JSON object expected, got "
+                                              f"{docfile.show(footer)}")
+        if footer.get("rows") != len(data):
+            raise RecordingError(footer_path, f"rows = {docfile.show(footer.get('rows'))}: "
+                                              f"data.csv has {len(data)} data rows (a "
+                                              "truncated or edited copy?)")
     return Recording(p, header, data, events, footer, partial)

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import metrics
 from .cli_common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, error_for
-from .recorder import Recording, load
+from .recorder import Recording, RecordingError, load
 
 STICK_WINDOW_S = 0.02
 SETTLE_AFTER_STEP_S = 4.0
@@ -79,14 +79,6 @@ def analyse(rec: Recording) -> dict[str, Any]:
     w_r = rec["w_rotor"].astype(np.float64)
     lc = metrics.limit_cycle(t, w_r, t_start=t_start, fraction=0.0)
     steady = t >= t_start
-    # the speed estimate is quantised: a flat top can give two peaks a few ms apart
-    # (equal heights, both "prominent"); keep the first of such pairs
-    tp = lc.peak_times
-    if tp.size >= 3:
-        keep = np.concatenate([[True], np.diff(tp) > 0.5 * np.median(np.diff(tp))])
-        tp = tp[keep]
-    period = float((tp[-1] - tp[0]) / (tp.size - 1)) if tp.size >= 2 else float("nan")
-    n_cycles = max(int(tp.size) - 1, 0)
     return {
         "t": t, "twist": twist, "stuck": stuck, "steady": steady, "t_start": t_start,
         "setpoints": sps, "last": last, "lc": lc,
@@ -98,9 +90,10 @@ def analyse(rec: Recording) -> dict[str, Any]:
             else float("nan"),
             "severity": lc.severity,
             "stick_fraction": float(stuck[steady].mean()) if steady.any() else float("nan"),
-            "period_s": period,
+            "period_s": lc.period,
             "period_crossings_s": lc.period_crossings,
-            "n_cycles": n_cycles,
+            "n_cycles": lc.n_cycles,
+            "frames_lost": rec.frames_lost,
             "twist_range_rad": [float(twist[steady].min()), float(twist[steady].max())]
             if steady.any() else [float("nan")] * 2,
         },
@@ -188,7 +181,10 @@ def command(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     try:
         rec = load(d)
-    except (ValueError, KeyError, json.JSONDecodeError) as e:
+    except RecordingError as e:          # it names the file, row and column
+        _err(str(e))
+        return EXIT_USAGE
+    except (ValueError, KeyError) as e:
         _err(f"{d}: unreadable recording: {e}")
         return EXIT_USAGE
     if len(rec.data) < 10:
@@ -207,6 +203,7 @@ def command(args: argparse.Namespace) -> int:
               "severity", "stick_fraction", "period_s"):
         print(f"{k:22} {m[k]:.4g}")
     print(f"{'n_cycles':22} {m['n_cycles']}")
+    print(f"{'frames_lost':22} {m['frames_lost']}")
     if args.json:
         print(json.dumps(m))
     print(f"wrote {out}")

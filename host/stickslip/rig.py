@@ -21,7 +21,8 @@ from typing import Any, Callable
 import numpy as np
 
 from . import protocol as P
-from .link import Link, LinkError, LinkTimeout, Reply
+from .link import DEFAULT_RETRIES, DEFAULT_TIMEOUT_S, Link, LinkError, LinkTimeout, Reply
+from .stream_counts import StreamGaps, unwrap_u32
 
 L = P.lib
 
@@ -67,6 +68,18 @@ for _ctype, _units in UNITS_OF.items():
 Q15 = 32767
 
 
+_BUSY = "not while the motor or a loop runs (HIL: while the model steps); stop first"
+#: why the board answers FW_E_STATE to a command (firmware/README.md, protocol rules)
+_STATE_HINTS: dict[int, str] = {
+    L.FW_CMD_SET_DUTY: "needs mode rig and no over-speed trip (STOP clears it)",
+    L.FW_CMD_SET_SPEED: "needs mode rig and no over-speed trip (STOP clears it)",
+    L.FW_CMD_SET_FORCE: "needs mode rig and no over-speed trip (STOP clears it)",
+    L.FW_CMD_SET_PARAM: _BUSY, L.FW_CMD_SET_PARAMS: _BUSY, L.FW_CMD_SAVE_PARAMS: _BUSY,
+    L.FW_CMD_CAL_TARE: _BUSY,
+    L.FW_CMD_CAL_GAIN: _BUSY + "; or no load seen above the tare",
+}
+
+
 class FirmwareError(RuntimeError):
     """The board refused a command (FW_MSG_NACK)."""
 
@@ -78,13 +91,21 @@ class FirmwareError(RuntimeError):
         self.code = P.name_of(P.ERROR_NAME, error, "fw_error")   #: e.g. "FW_E_RANGE"
         self.field = int(field)
         self.field_name: str | None = None
-        if self.cmd in (L.FW_CMD_GET_PARAM, L.FW_CMD_SET_PARAM) and field in P.PARAM_BY_ID:
+        if (self.cmd in (L.FW_CMD_GET_PARAM, L.FW_CMD_SET_PARAM, L.FW_CMD_SET_PARAMS)
+                and field in P.PARAM_BY_ID):
             self.field_name = P.PARAM_BY_ID[field].name
         self.lo, self.hi = float(lo), float(hi)
         what = f"field {self.field}" + (f" ({self.field_name})" if self.field_name else "")
         msg = f"{self.cmd_name} rejected by the board: {self.code}, {what}"
         if self.error == L.FW_E_RANGE:
             msg += f", allowed {self.lo:g} .. {self.hi:g}"
+        elif self.error == L.FW_E_LIMIT:
+            msg += (f", allowed {self.lo:g} .. {self.hi:g} now: a running set-point needs it "
+                    f"(lower the set-point first)")
+        elif self.error == L.FW_E_STATE:
+            hint = _STATE_HINTS.get(self.cmd)
+            if hint:
+                msg += f": {hint}"
         super().__init__(msg)
 
     @classmethod
@@ -163,43 +184,22 @@ class Telemetry:
         return d
 
 
-def unwrap_u32(x: np.ndarray) -> np.ndarray:
-    """uint32 counter -> int64 without wraps, starting at its first value."""
-    x = np.asarray(x, dtype=np.int64)
-    if x.size == 0:
-        return x
-    d = np.diff(x) % (1 << 32)
-    return np.concatenate([[0], np.cumsum(d)]) + x[0]
-
-
-def step_losses(steps: np.ndarray) -> dict[str, int]:
-    """Frames missing from a stream by its step counter.
-
-    The stride (control steps per frame) is the smallest step increment seen;
-    every larger increment d counts d / stride - 1 lost frames (rounded up).
-    ``irregular`` counts increments that are not a multiple of the stride.
-    """
-    s = unwrap_u32(steps)
-    if s.size < 2:
-        return {"stride": 0, "step_lost": 0, "irregular": 0}
-    d = np.diff(s)
-    pos = d[d > 0]
-    if pos.size == 0:
-        return {"stride": 0, "step_lost": 0, "irregular": int(d.size)}
-    stride = int(pos.min())
-    lost = int(np.sum(np.ceil(pos / stride) - 1))
-    irregular = int(np.sum(pos % stride != 0) + np.sum(d <= 0))
-    return {"stride": stride, "step_lost": lost, "irregular": irregular}
+class BoardResetError(RuntimeError):
+    """The board restarted while the host was using it (its uptime went back)."""
 
 
 class Rig:
     """Client of one board. ``Rig(port)`` opens and connects (version check)."""
 
-    def __init__(self, port: str | Any, *, timeout: float = 0.5, boot_timeout: float = 3.0,
-                 connect: bool = True, link: Link | None = None) -> None:
-        self.link = link if link is not None else Link(port, timeout=timeout)
+    def __init__(self, port: str | Any, *, timeout: float = DEFAULT_TIMEOUT_S,
+                 boot_timeout: float = 3.0, connect: bool = True, link: Link | None = None,
+                 retries: int = DEFAULT_RETRIES,
+                 board_clock: Callable[[], float] | None = None) -> None:
+        self.link = link if link is not None else Link(port, timeout=timeout, retries=retries,
+                                                       board_clock=board_clock)
         self.port = self.link.port
         self.info: dict[str, Any] = {}
+        self._uptime_ms: int | None = None
         self._stream_rate = 0
         self._stream_t0_stats: dict[str, int] = {}
         if connect:
@@ -211,9 +211,10 @@ class Rig:
 
     # ---- plumbing ----------------------------------------------------------------
 
-    def command(self, cmd: int, payload: bytes = b"", timeout: float | None = None) -> bytes:
+    def command(self, cmd: int, payload: bytes = b"", timeout: float | None = None,
+                retries: int | None = None) -> bytes:
         """Send a command, return the ACK's reply payload; NACK -> FirmwareError."""
-        rep = self.link.request(cmd, payload, timeout)
+        rep = self.link.request(cmd, payload, timeout, retries)
         if not rep.ok:
             raise FirmwareError.from_reply(rep)
         if rep.cmd != cmd:
@@ -227,7 +228,7 @@ class Rig:
         deadline = time.monotonic() + boot_timeout
         while True:
             try:
-                self.ping(timeout=min(0.3, self.link.timeout))
+                self.ping(timeout=min(0.3, self.link.timeout), retries=0)
                 break
             except LinkTimeout:
                 if time.monotonic() >= deadline:
@@ -265,10 +266,10 @@ class Rig:
 
     # ---- commands -------------------------------------------------------------------
 
-    def ping(self, timeout: float | None = None) -> float:
+    def ping(self, timeout: float | None = None, retries: int | None = None) -> float:
         """Round-trip time, seconds."""
         t0 = time.monotonic()
-        self.command(L.FW_CMD_PING, timeout=timeout)
+        self.command(L.FW_CMD_PING, timeout=timeout, retries=retries)
         return time.monotonic() - t0
 
     def version(self) -> dict[str, Any]:
@@ -278,10 +279,18 @@ class Rig:
         return v
 
     def status(self) -> dict[str, Any]:
+        """fw_status with names; :class:`BoardResetError` when the board's uptime
+        went back since the last call (it restarted: motor and loops are off)."""
         s = P.unpack("fw_status", self.command(L.FW_CMD_STATUS))
         s["flag_names"] = P.flag_names(s["flags"])
         s["mode_name"] = P.name_of(P.MODE_NAME, s["mode"], "fw_mode")
         s["reset_names"] = P.flag_names(s["reset_cause"], P.RESET)
+        prev, self._uptime_ms = self._uptime_ms, int(s["uptime_ms"])
+        if prev is not None and 0 < (prev - self._uptime_ms) % (1 << 32) < (1 << 31):
+            raise BoardResetError(
+                f"the board on {self.port} restarted (uptime {prev / 1000:.3f} s, now "
+                f"{self._uptime_ms / 1000:.3f} s; reset cause "
+                f"{', '.join(s['reset_names']) or 'unknown'}): its motor and loops are off")
         return s
 
     def set_mode(self, mode: int | str) -> int:
@@ -336,6 +345,21 @@ class Rig:
             L.FW_CMD_SET_PARAM, P.pack("fw_param_value", id=info.id, value=float(value))))
         return P._f32(r["value"])
 
+    def set_params(self, values: dict[str | int, float], *, check: bool = True) -> dict[str, float]:
+        """Set several parameters at once: the board applies all of them or none
+        (FirmwareError naming the first one it refused). Returns the values read back."""
+        if not values:
+            return {}
+        infos = [(P.param(k), v) for k, v in values.items()]
+        if check:
+            for info, v in infos:
+                info.check(v)
+        payload = b"".join(P.pack("fw_param_value", id=info.id, value=float(v)) for info, v in infos)
+        n = _scalar("uint8_t", self.command(L.FW_CMD_SET_PARAMS, payload))
+        if n != len(infos):
+            raise ProtocolError(f"SET_PARAMS applied {n} of {len(infos)} parameters")
+        return {info.name: self.get_param(info.id) for info, _ in infos}
+
     def params(self) -> dict[str, float]:
         """Every parameter, read from the board."""
         return {p.name: self.get_param(p.id) for p in P.PARAMS}
@@ -378,17 +402,21 @@ class Rig:
             self.link.stats.bad_replies += len(pk) - len(good)
         return P.telemetry_array(good, ctype)
 
-    def stream_losses(self, data: np.ndarray | dict[str, np.ndarray]) -> dict[str, int]:
+    def stream_losses(self, data: StreamGaps | np.ndarray | dict[str, np.ndarray]
+                      ) -> dict[str, int]:
         """Lost frames of the current/last stream: seq gaps counted by the link,
-        step-counter gaps in ``data``, host-queue overflows, frames the board
-        flagged FW_F_TX_DROP."""
+        step-counter gaps in ``data`` (the frames, or a :class:`StreamGaps` fed
+        with them), host-queue overflows, frames the board flagged FW_F_TX_DROP."""
+        gaps = data if isinstance(data, StreamGaps) else StreamGaps()
+        if not isinstance(data, StreamGaps):
+            gaps.add(data)
         st = self.link.stats
         out = {"seq_lost": st.telemetry_lost - self._stream_t0_stats.get("lost", 0),
                "host_overflow": st.telemetry_overflow - self._stream_t0_stats.get("overflow", 0)}
-        out.update(step_losses(data["step"]))
-        out["tx_drop_flagged"] = int(np.sum((data["flags"] & L.FW_F_TX_DROP) != 0))
+        out.update(gaps.result())
+        out["tx_drop_flagged"] = gaps.tx_drop_flagged
         out["lost"] = max(out["seq_lost"], out["step_lost"]) + out["host_overflow"]
-        out["frames"] = int(len(data["step"]))
+        out["frames"] = gaps.frames
         return out
 
     def stream(self, rate_hz: int, duration_s: float | None = None, *,
@@ -405,6 +433,7 @@ class Rig:
             raise ValueError("give duration_s or n_frames")
         applied = self.start_stream(rate_hz)
         chunks: list[np.ndarray] = []
+        gaps = StreamGaps()
         got = 0
 
         def take() -> None:
@@ -412,6 +441,7 @@ class Rig:
             c = self.read_stream()
             if len(c):
                 chunks.append(c)
+                gaps.add(c)
                 got += len(c)
                 if on_chunk:
                     on_chunk(c)
@@ -434,5 +464,5 @@ class Rig:
                 else np.zeros(0, P.numpy_dtype(self.telemetry_type)))
         if n_frames is not None and duration_s is None and len(data) < n_frames:
             raise LinkTimeout(f"{len(data)} of {n_frames} telemetry frames within {timeout_s:g} s")
-        return Telemetry(data, int(applied["rate_hz"]), self.stream_losses(data),
+        return Telemetry(data, int(applied["rate_hz"]), self.stream_losses(gaps),
                          dict(UNITS_OF[self.telemetry_type]))

@@ -4,16 +4,30 @@ The only host module that knows about the simulator. It runs
 ``out/bin/simboard [options] out/firmware/rig.elf``, reads the line
 ``PTY <slave path>`` the program prints on stdout at start, and hands that path
 out as :attr:`SimBoard.port`; everything else (Link, Rig, CLI) sees a serial port.
+:meth:`SimBoard.board_seconds` is the board's own clock (simulated time), which
+a :class:`~stickslip.link.Link` takes as ``board_clock`` so that its timeouts
+give a board that falls behind the wall clock its own time.
+
+``calibrated=True`` boots the board with an EEPROM in which the firmware has
+saved its parameters, as on a rig that has been set up: the simulated rig's
+sensors match the firmware's defaults, so those are its calibration. Without it
+the EEPROM is blank and the board reports FW_F_EEPROM_DEFAULTS, as a board whose
+EEPROM was lost.
 
 >>> with SimBoard() as sb:
-...     with Rig(sb.port) as rig: ...
+...     with Rig(sb.port, board_clock=sb.board_seconds) as rig: ...
 """
 
 from __future__ import annotations
 
+import hashlib
+import mmap
 import os
 import select
+import shutil
+import struct
 import subprocess
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -22,6 +36,7 @@ from typing import Any, Sequence
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_EXE = REPO / "out" / "bin" / "simboard"
 DEFAULT_ELF = REPO / "out" / "firmware" / "rig.elf"
+CALIBRATED_DIR = REPO / "out" / "sim"
 
 
 class SimBoardError(RuntimeError):
@@ -43,19 +58,40 @@ class SimBoard:
     """
 
     def __init__(self, elf: str | os.PathLike | None = None, *, exe: str | os.PathLike | None = None,
-                 options: Sequence[str] = (), start_timeout: float = 10.0) -> None:
+                 options: Sequence[str] = (), start_timeout: float = 10.0,
+                 calibrated: bool = False) -> None:
         self.exe = Path(exe or os.environ.get("STICKSLIP_SIMBOARD", DEFAULT_EXE))
         self.elf = Path(elf or os.environ.get("STICKSLIP_ELF", DEFAULT_ELF))
         self.options = list(options)
         self.start_timeout = start_timeout
+        self.calibrated = calibrated
         self.proc: subprocess.Popen[bytes] | None = None
         self.port: str | None = None
         self.log: list[str] = []
         self._drain: list[threading.Thread] = []
+        self._tmp: str | None = None
+        self._clock: mmap.mmap | None = None
 
     @property
     def command(self) -> list[str]:
-        return [str(self.exe), *self.options, str(self.elf)]
+        extra = []
+        if self._tmp is not None:
+            extra += ["--clock", os.path.join(self._tmp, "clock")]
+            if self.calibrated:
+                extra += ["--eeprom", os.path.join(self._tmp, "eeprom.bin")]
+        return [str(self.exe), *extra, *self.options, str(self.elf)]
+
+    def board_seconds(self) -> float:
+        """Simulated time since the board's reset, s (0 before its first pump)."""
+        m = self._clock
+        if m is None:
+            raise SimBoardError("simulated board not running")
+        while True:  # two reads agree: not torn by a concurrent write
+            a = struct.unpack_from("<QQ", m)
+            if struct.unpack_from("<QQ", m) == a:
+                break
+        cycles, hz = a
+        return cycles / hz if hz else 0.0
 
     def start(self) -> str:
         if self.proc is not None:
@@ -63,6 +99,10 @@ class SimBoard:
         for what, p in (("simulator", self.exe), ("firmware ELF", self.elf)):
             if not p.is_file():
                 raise SimBoardError(f"{what} not found: {p} (build it: make firmware simboard)")
+        image = calibrated_eeprom(self.exe, self.elf) if self.calibrated else None
+        self._tmp = tempfile.mkdtemp(prefix="simboard-")
+        if image is not None:
+            shutil.copyfile(image, os.path.join(self._tmp, "eeprom.bin"))
         self.proc = subprocess.Popen(self.command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      stdin=subprocess.DEVNULL, start_new_session=True)
         assert self.proc.stdout is not None and self.proc.stderr is not None
@@ -94,6 +134,8 @@ class SimBoard:
             t = threading.Thread(target=self._collect, args=(stream,), daemon=True)
             t.start()
             self._drain.append(t)
+        with open(os.path.join(self._tmp, "clock"), "rb") as f:  # created before the PTY line
+            self._clock = mmap.mmap(f.fileno(), 16, access=mmap.ACCESS_READ)
         return self.port  # type: ignore[return-value]
 
     def _collect(self, stream: Any) -> None:
@@ -104,6 +146,7 @@ class SimBoard:
     def _stop_and_collect(self) -> str:
         """Kill a simulator that failed to start; its stderr (last 2000 chars)."""
         p, self.proc = self.proc, None
+        self._remove_tmp()
         if p is None:
             return ""
         if p.poll() is None:
@@ -122,6 +165,7 @@ class SimBoard:
         """Terminate (SIGTERM, then SIGKILL); returns the exit code."""
         p, self.proc = self.proc, None
         if p is None:
+            self._remove_tmp()
             return None
         if p.poll() is None:
             p.terminate()
@@ -139,7 +183,16 @@ class SimBoard:
                     s.close()
                 except OSError:
                     pass
+        self._remove_tmp()
         return p.returncode
+
+    def _remove_tmp(self) -> None:
+        if self._clock is not None:
+            self._clock.close()
+            self._clock = None
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
 
     def __enter__(self) -> "SimBoard":
         self.start()
@@ -153,3 +206,28 @@ class SimBoard:
             self.stop()
         except Exception:  # noqa: BLE001
             pass
+
+
+def calibrated_eeprom(exe: Path, elf: Path) -> Path:
+    """An EEPROM image in which this firmware saved its own parameters (made
+    once per ELF, by the firmware's SAVE_PARAMS, and kept under out/sim/)."""
+    from .rig import Rig
+
+    digest = hashlib.sha256(elf.read_bytes()).hexdigest()[:16]
+    path = CALIBRATED_DIR / f"calibrated-{digest}.eeprom"
+    if path.is_file():
+        return path
+    CALIBRATED_DIR.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix="eeprom-", dir=CALIBRATED_DIR))
+    try:
+        image = tmp / "eeprom.bin"
+        sb = SimBoard(elf, exe=exe, options=["--quiet", "--eeprom", str(image)])
+        with sb:
+            with Rig(sb.port, timeout=2.0, board_clock=sb.board_seconds) as rig:
+                rig.save_params()
+        if not image.is_file():
+            raise SimBoardError(f"the simulated board wrote no EEPROM image ({sb.log[-3:]})")
+        os.replace(image, path)  # atomic: a concurrent maker writes the same bytes
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return path

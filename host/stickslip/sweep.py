@@ -63,7 +63,6 @@ import os
 import queue
 import signal
 import time
-import tomllib
 import zipfile
 from dataclasses import asdict, dataclass, field
 from multiprocessing.managers import SyncManager
@@ -72,14 +71,18 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import docfile
 from . import experiment as X
 from . import metrics
 from . import protocol as P
+from .docfile import is_int as _int
+from .docfile import is_number as _num
+from .docfile import show
 from .recorder import _write_json_atomic
 from .sim import DS2Params, DSNParams, Model, ParameterError, RigParams, SimSettings
 
 RPM = math.pi / 30.0  # rad/s per RPM
-CONTROL_RATE_HZ = 1000  # the rig firmware's control step (firmware/pins.h)
+CONTROL_RATE_HZ = X.CONTROL_RATE_HZ  # the rig firmware's control step
 PWM_LEVELS = 255  # the Uno's 8-bit motor PWM (firmware/motor.c motor_set)
 MAX_DURATION_S = X.MAX_DURATION_S
 FORMAT = "stickslip-sweep"
@@ -208,14 +211,6 @@ class Sweep:
 # ---- parsing --------------------------------------------------------------------
 
 
-def _num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
 def _axis_values(name: str, raw: Any, problems: list[str]) -> list[float] | None:
     where = f"axes.{name}"
     allowed = "allowed a number, a list of numbers or {from, to, points}"
@@ -223,31 +218,33 @@ def _axis_values(name: str, raw: Any, problems: list[str]) -> list[float] | None
         return [float(raw)]
     if isinstance(raw, list):
         if not raw or not all(_num(v) for v in raw):
-            problems.append(f"{where} = {raw!r}: {allowed} (a non-empty list of finite numbers)")
+            problems.append(f"{where} = {show(raw)}: {allowed} (a non-empty list of finite "
+                            "numbers)")
             return None
         if len(set(raw)) != len(raw):
-            problems.append(f"{where} = {raw!r}: allowed distinct values (a value repeats)")
+            problems.append(f"{where} = {show(raw)}: allowed distinct values (a value repeats)")
             return None
         return [float(v) for v in raw]
     if isinstance(raw, dict):
         bad = [k for k in raw if k not in ("from", "to", "points")]
         for k in bad:
-            problems.append(f"{where}.{k} = {raw[k]!r}: unknown field; allowed: from, to, points")
+            problems.append(f"{where}.{k} = {show(raw[k])}: unknown field; allowed: from, to, "
+                            "points")
         a, b, n = raw.get("from"), raw.get("to"), raw.get("points")
         ok = not bad
         for k, v in (("from", a), ("to", b)):
             if not _num(v):
-                problems.append(f"{where}.{k} = {v!r}: allowed a finite number")
+                problems.append(f"{where}.{k} = {show(v)}: allowed a finite number")
                 ok = False
         if not _int(n) or not 2 <= n <= MAX_POINTS:
-            problems.append(f"{where}.points = {n!r}: allowed an integer 2..{MAX_POINTS}")
+            problems.append(f"{where}.points = {show(n)}: allowed an integer 2..{MAX_POINTS}")
             ok = False
         elif ok and a == b:
-            problems.append(f"{where}: from = to = {a!r}: allowed from != to (or a single "
+            problems.append(f"{where}: from = to = {show(a)}: allowed from != to (or a single "
                             "number)")
             ok = False
         return [float(v) for v in np.linspace(a, b, n)] if ok else None
-    problems.append(f"{where} = {raw!r}: {allowed}")
+    problems.append(f"{where} = {show(raw)}: {allowed}")
     return None
 
 
@@ -274,24 +271,25 @@ def parse(doc: Any, source: str = "<sweep>", sha256: str | None = None) -> Sweep
              "stick_threshold_rad_s", "swept", "axes", "host", "params"}
     for k in doc:
         if k not in known:
-            problems.append(f"{k} = {doc[k]!r}: unknown field; allowed: {', '.join(sorted(known))}")
+            problems.append(f"{k} = {show(doc[k])}: unknown field; allowed: "
+                            f"{', '.join(sorted(known))}")
 
     model = doc.get("model")
-    if model not in AXES:
-        problems.append(f"model = {model!r}: allowed one of {', '.join(AXES)}")
+    if not isinstance(model, str) or model not in AXES:
+        problems.append(f"model = {show(model)}: allowed one of {', '.join(AXES)}")
         model = None
 
     direction = doc.get("direction", "up")
     if direction not in DIRECTIONS:
-        problems.append(f"direction = {direction!r}: allowed one of {', '.join(DIRECTIONS)}")
+        problems.append(f"direction = {show(direction)}: allowed one of {', '.join(DIRECTIONS)}")
     start = doc.get("start", "continue")
     if start not in STARTS:
-        problems.append(f"start = {start!r}: allowed one of {', '.join(STARTS)}")
+        problems.append(f"start = {show(start)}: allowed one of {', '.join(STARTS)}")
 
     def duration(name: str, default: float | None) -> float:
         v = doc.get(name, default)
         if not _num(v) or not 0 < v <= MAX_DURATION_S:
-            problems.append(f"{name} = {v!r}: allowed a number > 0 and <= {MAX_DURATION_S:g} s")
+            problems.append(f"{name} = {show(v)}: allowed a number > 0 and <= {MAX_DURATION_S:g} s")
             return 1.0
         return float(v)
 
@@ -299,26 +297,27 @@ def parse(doc: Any, source: str = "<sweep>", sha256: str | None = None) -> Sweep
     dwell = duration("dwell_s", None)
     repeats = doc.get("repeats", 1)
     if not _int(repeats) or not 1 <= repeats <= 100:
-        problems.append(f"repeats = {repeats!r}: allowed an integer 1..100")
+        problems.append(f"repeats = {show(repeats)}: allowed an integer 1..100")
         repeats = 1
     if start == "rest" and repeats != 1:
-        problems.append(f"repeats = {repeats!r}: with start = \"rest\" every repeat is the same "
-                        "deterministic simulation; allowed 1 (or start = \"continue\")")
+        problems.append(f"repeats = {show(repeats)}: with start = \"rest\" every repeat is the "
+                        "same deterministic simulation; allowed 1 (or start = \"continue\")")
     if start == "rest" and direction == "up-down":
         problems.append("direction = \"up-down\" with start = \"rest\": every set-point starts "
                         "from rest, so the down branch repeats the up branch and shows no "
                         "hysteresis; allowed: up or down, or start = \"continue\"")
     rate = doc.get("record_rate_hz", 1000)
     if not _int(rate) or not 1 <= rate <= CONTROL_RATE_HZ or CONTROL_RATE_HZ % rate:
-        problems.append(f"record_rate_hz = {rate!r}: allowed an integer divisor of "
+        problems.append(f"record_rate_hz = {show(rate)}: allowed an integer divisor of "
                         f"{CONTROL_RATE_HZ} (1..{CONTROL_RATE_HZ} Hz)")
         rate = CONTROL_RATE_HZ
     elif dwell * rate < 10:
-        problems.append(f"dwell_s = {dwell!r}: allowed >= {10 / rate:g} s (10 samples at "
+        problems.append(f"dwell_s = {show(dwell)}: allowed >= {10 / rate:g} s (10 samples at "
                         f"record_rate_hz = {rate})")
     thr = doc.get("stick_threshold_rad_s", 0.05)
     if not _num(thr) or not 0 < thr <= 10:
-        problems.append(f"stick_threshold_rad_s = {thr!r}: allowed a number > 0 and <= 10 rad/s")
+        problems.append(f"stick_threshold_rad_s = {show(thr)}: allowed a number > 0 and <= 10 "
+                        "rad/s")
         thr = 0.05
 
     values: dict[str, list[float]] = {}
@@ -326,12 +325,12 @@ def parse(doc: Any, source: str = "<sweep>", sha256: str | None = None) -> Sweep
     if model is not None:
         names = AXES[model]
         if not isinstance(axes, dict):
-            problems.append(f"axes = {axes!r}: allowed a table with {names[0]} and {names[1]}")
+            problems.append(f"axes = {show(axes)}: allowed a table with {names[0]} and {names[1]}")
             axes = {}
         for k in axes:
             if k not in names:
-                problems.append(f"axes.{k} = {axes[k]!r}: unknown axis for model = {model!r}; "
-                                f"allowed: {', '.join(names)}")
+                problems.append(f"axes.{k} = {show(axes[k])}: unknown axis for model = "
+                                f"{show(model)}; allowed: {', '.join(names)}")
         for name in names:
             if name not in axes:
                 problems.append(f"axes.{name} is missing: allowed a number, a list or "
@@ -341,10 +340,10 @@ def parse(doc: Any, source: str = "<sweep>", sha256: str | None = None) -> Sweep
             if v is None:
                 continue
             if name == "speed_rpm" and any(x <= 0 for x in v):
-                problems.append(f"axes.speed_rpm = {axes[name]!r}: allowed values > 0 RPM "
+                problems.append(f"axes.speed_rpm = {show(axes[name])}: allowed values > 0 RPM "
                                 "(the severity needs a positive mean speed)")
             elif name != "speed_rpm" and any(x < 0 for x in v):
-                problems.append(f"axes.{name} = {axes[name]!r}: allowed values >= 0 N")
+                problems.append(f"axes.{name} = {show(axes[name])}: allowed values >= 0 N")
             else:
                 values[name] = v
     swept = doc.get("swept")
@@ -359,14 +358,14 @@ def parse(doc: Any, source: str = "<sweep>", sha256: str | None = None) -> Sweep
             else:
                 swept = multi[0]
         elif swept not in names:
-            problems.append(f"swept = {swept!r}: allowed one of {', '.join(names)}")
+            problems.append(f"swept = {show(swept)}: allowed one of {', '.join(names)}")
     elif swept is not None and model is not None and swept not in AXES[model]:
-        problems.append(f"swept = {swept!r}: allowed one of {', '.join(AXES[model])}")
+        problems.append(f"swept = {show(swept)}: allowed one of {', '.join(AXES[model])}")
 
     host = _host(doc.get("host", {}), model, problems)
     params = _params(doc.get("params"), problems)
     if params and model not in (None, "rig"):
-        problems.append(f"params = {doc.get('params')!r}: board parameters are for model = "
+        problems.append(f"params = {show(doc.get('params'))}: board parameters are for model = "
                         "\"rig\" only")
     if problems:
         raise SweepError(source, problems)
@@ -383,31 +382,31 @@ def parse(doc: Any, source: str = "<sweep>", sha256: str | None = None) -> Sweep
 
 def _host(raw: Any, model: str | None, problems: list[str]) -> HostSpec:
     if not isinstance(raw, dict):
-        problems.append(f"host = {raw!r}: allowed a table (precision, h_s, n_dof)")
+        problems.append(f"host = {show(raw)}: allowed a table (precision, h_s, n_dof)")
         return HostSpec()
     known = {"precision", "h_s", "n_dof"}
     for k in raw:
         if k not in known:
-            problems.append(f"host.{k} = {raw[k]!r}: unknown field; allowed: "
+            problems.append(f"host.{k} = {show(raw[k])}: unknown field; allowed: "
                             f"{', '.join(sorted(known))}")
     prec = raw.get("precision", "double")
     if prec not in ("float", "double"):
-        problems.append(f"host.precision = {prec!r}: allowed float or double")
+        problems.append(f"host.precision = {show(prec)}: allowed float or double")
         prec = "double"
     h = raw.get("h_s", DEFAULT_H.get(model or "rig"))
     if not _num(h) or not 1e-7 <= h <= 0.1:
-        problems.append(f"host.h_s = {h!r}: allowed a number 1e-7..0.1 s")
+        problems.append(f"host.h_s = {show(h)}: allowed a number 1e-7..0.1 s")
         h = DEFAULT_H.get(model or "rig")
     elif model == "rig" and not _divides(h, 1.0 / CONTROL_RATE_HZ):
-        problems.append(f"host.h_s = {h!r}: allowed a step that divides the "
+        problems.append(f"host.h_s = {show(h)}: allowed a step that divides the "
                         f"{1e3 / CONTROL_RATE_HZ:g} ms control period (e.g. 5e-4, 2.5e-4)")
     nd = raw.get("n_dof", 15)
     if model == "dsn":
         if not _int(nd) or not 2 <= nd <= 64:
-            problems.append(f"host.n_dof = {nd!r}: allowed an integer 2..64")
+            problems.append(f"host.n_dof = {show(nd)}: allowed an integer 2..64")
             nd = 15
     elif "n_dof" in raw:
-        problems.append(f"host.n_dof = {nd!r}: only for model = \"dsn\"")
+        problems.append(f"host.n_dof = {show(nd)}: only for model = \"dsn\"")
     return HostSpec(str(prec), float(h), int(nd))  # type: ignore[arg-type]
 
 
@@ -431,11 +430,11 @@ def check_host(sw: Sweep) -> None:
     try:
         m = Model(_params_of(sw), SimSettings(h=sw.host.h_s), precision=sw.host.precision)
     except ParameterError as e:
-        raise SweepError(sw.source, [f"host.h_s = {sw.host.h_s!r}: allowed up to the stable "
+        raise SweepError(sw.source, [f"host.h_s = {show(sw.host.h_s)}: allowed up to the stable "
                                      f"step {e.hi:g} s ({e})"]) from None
     every = 1.0 / sw.record_rate_hz
     if sw.model != "rig" and not _divides(sw.host.h_s, every):
-        problems.append(f"host.h_s = {sw.host.h_s!r}: allowed a step that divides the record "
+        problems.append(f"host.h_s = {show(sw.host.h_s)}: allowed a step that divides the record "
                         f"period 1/record_rate_hz = {every:g} s")
     load_axis = sw.load_axis
     for v in sw.load:
@@ -459,18 +458,11 @@ def check_host(sw: Sweep) -> None:
 
 def load(path: str | Path) -> Sweep:
     """Read and validate a sweep file (.toml or .json); its sha256 names its results."""
-    p = Path(path)
-    src = str(p)
     try:
-        text = p.read_bytes()
-    except OSError as exc:
-        raise SweepError(src, [f"cannot read the file: {exc.strerror or exc}"]) from None
-    try:
-        doc = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text.decode())
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        kind = "JSON" if p.suffix.lower() == ".json" else "TOML"
-        raise SweepError(src, [f"not valid {kind}: {exc}"]) from None
-    return parse(doc, src, hashlib.sha256(text).hexdigest())
+        doc = docfile.read(path)
+    except docfile.DocumentError as e:
+        raise SweepError(str(path), [e.problem]) from None
+    return parse(doc.data, str(path), hashlib.sha256(doc.raw).hexdigest())
 
 
 # ---- metrics of one set-point ---------------------------------------------------

@@ -25,8 +25,9 @@ from . import experiment as X
 from . import recorder, recording_plot
 from . import sweep as S
 from .board_cli import _err
-from .cli_common import EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
-from .rig import Rig, unwrap_u32
+from .cli_common import EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, number_in
+from .link import DEFAULT_RETRIES, DEFAULT_TIMEOUT_S
+from .stream_counts import unwrap_u32
 
 DUTY_Q15 = 32767.0  # fw_telemetry.duty: q15
 
@@ -57,8 +58,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-points", type=int, default=None, metavar="N",
                    help="--host: stop after N new set-points (continue later with --resume)")
     p.add_argument("--check", action="store_true", help="only validate the file")
-    p.add_argument("--timeout", type=float, default=0.5,
-                   help="board: reply timeout, s (default 0.5)")
+    p.add_argument("--allow-defaults", action="store_true",
+                   help="board sweeps: run even when the board reports its EEPROM defaults "
+                        "(lost calibration)")
+    p.add_argument("--retries", type=number_in(0, 100, integer=True), default=DEFAULT_RETRIES,
+                   help="board sweeps: resend a command this often when its reply is lost "
+                        "(default %(default)s)")
+    p.add_argument("--timeout", type=number_in(0.001, 60.0), default=DEFAULT_TIMEOUT_S,
+                   help="board: reply timeout per attempt, s (default %(default)s)")
 
 
 class Progress:
@@ -193,16 +200,21 @@ def _board(sw: S.Sweep, args: argparse.Namespace, out: Path) -> int:
         _err(f"--out {out} exists and is not empty; choose another directory")
         return EXIT_USAGE
     rec_dir = out / "recording"
-    with board_cli.board_port(args) as port, Rig(port, timeout=args.timeout) as rig:
+    with board_cli.connect(args) as rig:
+        if not board_cli.board_ready(rig, args.allow_defaults):
+            return EXIT_USAGE
         try:
             check_against_board(sw, rig.params())   # nothing has moved yet
         except S.SweepError as e:
             _err(str(e))
             return EXIT_USAGE
-        for name, value in exp.params.items():
-            rig.set_param(name, value)
+        rig.set_params(exp.params)                  # all of them or none
         rc = board_cli._run_schedule(rig, exp, rec_dir, rig.params())
-    n = split_recording(sw, points, rec_dir, out)
+    try:
+        n = split_recording(sw, points, rec_dir, out)
+    except recorder.RecordingError as e:     # what the board sent cannot be cut into windows
+        _err(str(e))
+        return EXIT_FAIL
     print(f"{n} of {len(points)} set-points from the recording; {out / S.INDEX}")
     return rc if rc != EXIT_OK or n == len(points) else EXIT_FAIL
 
@@ -221,8 +233,10 @@ def split_recording(sw: S.Sweep, points: list[S.SetPoint], rec_dir: Path, out: P
     # twist and stuck samples from the encoder counts: the firmware's speed estimate
     # decays like 1/t after the last edge and never reads 0 in a short stick
     enc = recording_plot.analyse(rec)
-    starts = {int(e["step"]): float(e["board_time_s"]) for e in rec.events
-              if e.get("kind") == "setpoint"}
+    # each step as planned on the board's clock (its set-points came late by
+    # late_s; the window is its last dwell_s, so it never reaches into the next step)
+    starts = {int(e["step"]): float(e["board_time_s"]) - float(e.get("late_s", 0.0))
+              for e in rec.events if e.get("kind") == "setpoint"}
     done: dict[str, dict[str, Any]] = {}
     for i, sp in enumerate(points):
         if i not in starts:

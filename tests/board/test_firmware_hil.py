@@ -221,6 +221,10 @@ def test_state_chunks_cover_x_of_the_largest_string_and_the_stack_holds() -> Non
         b.ok(L.FW_CMD_SET_MODE, bytes([L.FW_MODE_HIL]))
         b.f32(L.FW_CMD_SET_SPEED, 60.0)
         b.f32(L.FW_CMD_SET_FORCE, 1.0e5)
+        # the longest command (every parameter at once) is part of the stack measured
+        every = b"".join(P.pack("fw_param_value", id=p.id, value=p.default) for p in P.PARAMS)
+        assert b.ok(L.FW_CMD_SET_PARAMS, every) == bytes([len(P.PARAMS)])
+        b.set_param(L.FW_P_TIMEOUT_MS, 60000.0)
         b.stream(250)
         b.run(500)
         s = b.wait_paused()
@@ -312,6 +316,24 @@ def test_stream_rate_must_divide_the_step_rate(hil: HilBoard) -> None:
     hil.run(40)
     hil.wait_paused()
     assert [t["step"] for t in hil.telemetry] == list(range(32, 41, 32))
+
+
+def test_a_repeated_run_command_does_not_run_twice(hil: HilBoard) -> None:
+    """HIL_RUN n twice as the same frame (a retry after its reply was lost): the
+    model runs n steps, not 2 n, and the repeat gets the first reply."""
+    hil.ok(L.FW_CMD_SET_MODE, bytes([L.FW_MODE_HIL]))
+    frame = P.encode_frame(L.FW_CMD_HIL_RUN, 91, struct.pack("<I", 300))
+    first, again = hil.raw(frame), hil.raw(frame)
+    assert first == again and first.id == L.FW_MSG_ACK
+    assert P.unpack("fw_hil_run", first.payload[1:]) == {"step": 0, "target": 300}
+    assert hil.wait_paused()["step"] == 300
+    assert hil.status()["repeats"] == 1
+    # while the model steps, what the sensors mean stays fixed; gains may change
+    hil.run(L.FW_HIL_RUN_FREE)
+    n = hil.nack(L.FW_CMD_SET_PARAM, P.pack("fw_param_value", id=L.FW_P_CPR_MOTOR, value=4096.0))
+    assert (n["error"], n["field"]) == (L.FW_E_STATE, L.FW_P_CPR_MOTOR)
+    assert hil.set_param(L.FW_P_SPEED_KP, 0.005) == f32(0.005)
+    hil.run(0)
 
 
 def test_host_silence_zeroes_the_inputs(hil: HilBoard) -> None:

@@ -10,7 +10,6 @@ Run by `make board-test` (part of `make test`), after `make firmware simboard`.
 from __future__ import annotations
 
 import csv
-import os
 import struct
 import subprocess
 import time
@@ -25,7 +24,7 @@ L = P.lib
 ROOT = Path(__file__).resolve().parents[2]
 SIMBOARD = ROOT / "out" / "bin" / "simboard"
 ELF = ROOT / "out" / "firmware" / "rig.elf"
-WDT_ELF = ROOT / "out" / "firmware" / "rig_wdt_test.elf"   # hangs once at 200 ms
+WDT_ELF = ROOT / "out" / "firmware" / "rig_wdt_test.elf"   # hangs once at 3 s
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -117,6 +116,10 @@ class Board:
         t0 = self.status()["uptime_ms"]
         while self.status()["uptime_ms"] - t0 < sim_ms:
             time.sleep(0.005)
+
+
+def f32(v: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", v))[0]
 
 
 @pytest.fixture
@@ -234,17 +237,171 @@ def test_speed_loop_and_force_loop_reach_and_hold_their_set_points(board: Board)
     assert all(tl[i]["flags"] & L.FW_F_SPEED_LOOP and tl[i]["flags"] & L.FW_F_FORCE_LOOP for i in tail)
 
 
-def test_calibration_against_the_virtual_load_cell(board: Board) -> None:
-    board.ok(L.FW_CMD_SET_MODE, b"\x01")
-    board.wait_sim(100)
-    offset = struct.unpack("<f", board.ok(L.FW_CMD_CAL_TARE))[0]
-    assert abs(offset) < 1.0              # sensor at 0 V with the brake released
-    assert board.nack(L.FW_CMD_CAL_GAIN, struct.pack("<f", 10.0))["error"] == L.FW_E_STATE
-    board.f32(L.FW_CMD_SET_FORCE, 10.0)
-    board.wait_sim(4000)
-    gain = board.f32(L.FW_CMD_CAL_GAIN, 10.0)
+def _truth(path: Path) -> dict[str, list[float]]:
+    """The plant's true state (simboard --truth), as columns."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {k: [float(r[k]) for r in rows] for k in rows[0]}
+
+
+def _within(tr: dict[str, list[float]], key: str, t0: float, t1: float) -> list[float]:
+    """Truth column `key` between board times t0 and t1, s."""
+    return [v for t, v in zip(tr["t_s"], tr[key]) if t0 <= t <= t1]
+
+
+def test_calibration_against_the_virtual_load_cell(tmp_path: Path) -> None:
+    """Tare unloaded, then a static load with the loops off (the released
+    servo position moved onto the pad), its true value from the plant."""
+    truth = tmp_path / "truth.csv"
+    b = Board("--truth", str(truth), "--truth-rate", "1000")
+    try:
+        b.ok(L.FW_CMD_SET_MODE, b"\x01")
+        b.wait_sim(100)
+        offset = struct.unpack("<f", b.ok(L.FW_CMD_CAL_TARE))[0]
+        assert abs(offset) < 1.0              # sensor at 0 V with the brake released
+        assert b.nack(L.FW_CMD_CAL_GAIN, struct.pack("<f", 10.0))["error"] == L.FW_E_STATE
+        b.set_param(L.FW_P_SERVO_MIN_US, 1500.0)   # "released" now presses the pad
+        b.wait_sim(2000)
+        t0 = b.status()["uptime_ms"] / 1000
+        b.wait_sim(500)                        # the truth file is flushed every 100 rows
+        load = _within(_truth(truth), "normal_n", t0, t0 + 0.3)
+        assert max(load) - min(load) < 0.01 and 3.0 < load[0] < 25.0, (min(load), max(load))
+        gain = b.f32(L.FW_CMD_CAL_GAIN, load[-1])
+    finally:
+        b.close()
     # the plant's sensor: 0.09765625 V/N -> 20 counts/N, the default gain 0.05 N/count
     assert abs(gain - 0.05) < 0.0025, gain
+
+
+def test_a_lower_limit_is_refused_while_a_loop_runs_above_it(tmp_path: Path) -> None:
+    """MAX_FORCE under the force loop's set-point, OVERSPEED_RPM under the speed
+    loop's: FW_E_LIMIT with the range allowed now, nothing changes (the true pad
+    force and motor speed in the plant included); below the set-point after the
+    set-point came down: accepted."""
+    truth = tmp_path / "truth.csv"
+    b = Board("--truth", str(truth), "--truth-rate", "1000")
+    try:
+        b.set_param(L.FW_P_TIMEOUT_MS, 60000.0)
+        b.ok(L.FW_CMD_SET_MODE, b"\x01")
+        assert b.f32(L.FW_CMD_SET_FORCE, 20.0) == 20.0
+        assert b.f32(L.FW_CMD_SET_SPEED, 100.0) == 100.0
+        b.wait_sim(3000)
+        n = b.nack(L.FW_CMD_SET_PARAM, P.pack("fw_param_value", id=L.FW_P_MAX_FORCE, value=5.0))
+        assert (n["error"], n["field"], n["lo"], n["hi"]) == (L.FW_E_LIMIT, L.FW_P_MAX_FORCE,
+                                                              20.0, 200.0)
+        n = b.nack(L.FW_CMD_SET_PARAM, P.pack("fw_param_value", id=L.FW_P_OVERSPEED_RPM,
+                                              value=60.0))
+        assert (n["error"], n["field"], n["lo"]) == (L.FW_E_LIMIT, L.FW_P_OVERSPEED_RPM, 100.0)
+        # a parameter set with one refused value: none applies
+        both = P.pack("fw_param_value", id=L.FW_P_SPEED_KP, value=0.0075) + \
+            P.pack("fw_param_value", id=L.FW_P_MAX_FORCE, value=5.0)
+        assert b.nack(L.FW_CMD_SET_PARAMS, both)["error"] == L.FW_E_LIMIT
+        get = lambda pid: P.unpack("fw_param_value", b.ok(L.FW_CMD_GET_PARAM, bytes([pid])))["value"]
+        assert (get(L.FW_P_MAX_FORCE), get(L.FW_P_OVERSPEED_RPM), f32(get(L.FW_P_SPEED_KP))) == \
+            (30.0, 300.0, f32(0.004))
+        s = b.status()
+        assert (s["force_setpoint_n"], s["speed_setpoint_rpm"]) == (20.0, 100.0)
+        t0 = s["uptime_ms"] / 1000
+        b.wait_sim(1000)
+        t1 = b.status()["uptime_ms"] / 1000
+        # the set-point first, then the limit
+        assert b.f32(L.FW_CMD_SET_FORCE, 4.0) == 4.0
+        assert b.set_param(L.FW_P_MAX_FORCE, 5.0) == 5.0
+        assert b.nack(L.FW_CMD_SET_FORCE, struct.pack("<f", 20.0))["hi"] == 5.0
+        b.wait_sim(2000)
+        t2 = b.status()["uptime_ms"] / 1000
+        b.ok(L.FW_CMD_STOP)
+    finally:
+        b.close()
+    tr = _truth(truth)
+    held = _within(tr, "normal_n", t0, t1)
+    rpm = [w * 60 / (2 * 3.141592653589793) for w in _within(tr, "w_motor_rad_s", t0, t1)]
+    assert min(held) > 19.0 and max(held) < 21.0, (min(held), max(held))   # still 20 N
+    assert 95.0 < sum(rpm) / len(rpm) < 105.0
+    low = _within(tr, "normal_n", t2 - 0.5, t2)
+    assert max(low) < 4.5 and min(low) > 3.5, (min(low), max(low))
+
+
+def test_calibration_and_what_it_means_are_refused_while_a_loop_runs(tmp_path: Path) -> None:
+    """Under the force loop at 15 N, TARE, CAL_GAIN and the idle-only parameters
+    (sensor offset and gain, encoder CPRs, servo range) are FW_E_STATE; the true
+    pad force stays 15 N (a tare at the loaded reading would double it)."""
+    truth = tmp_path / "truth.csv"
+    b = Board("--truth", str(truth), "--truth-rate", "1000")
+    try:
+        b.set_param(L.FW_P_TIMEOUT_MS, 60000.0)
+        b.ok(L.FW_CMD_SET_MODE, b"\x01")
+        b.f32(L.FW_CMD_SET_FORCE, 15.0)
+        b.wait_sim(2000)
+        t0 = b.status()["uptime_ms"] / 1000
+        assert b.nack(L.FW_CMD_CAL_TARE)["error"] == L.FW_E_STATE
+        assert b.nack(L.FW_CMD_CAL_GAIN, struct.pack("<f", 7.0))["error"] == L.FW_E_STATE
+        for pid, v in ((L.FW_P_FORCE_OFFSET, 100.0), (L.FW_P_FORCE_GAIN, 0.1),
+                       (L.FW_P_CPR_MOTOR, 4096.0), (L.FW_P_CPR_ROTOR, 1024.0),
+                       (L.FW_P_SERVO_MIN_US, 1100.0), (L.FW_P_SERVO_MAX_US, 1900.0)):
+            n = b.nack(L.FW_CMD_SET_PARAM, P.pack("fw_param_value", id=pid, value=v))
+            assert (n["error"], n["field"]) == (L.FW_E_STATE, pid)
+        assert b.set_param(L.FW_P_FORCE_KP, 12.0) == 12.0        # a gain may change live
+        b.wait_sim(1500)
+        t1 = b.status()["uptime_ms"] / 1000
+        b.ok(L.FW_CMD_STOP)
+        assert b.set_param(L.FW_P_CPR_MOTOR, 4096.0) == 4096.0   # stopped: allowed
+        s = b.status()
+    finally:
+        b.close()
+    assert s["force_setpoint_n"] == 0.0
+    held = _within(_truth(truth), "normal_n", t0, t1)
+    assert min(held) > 14.0 and max(held) < 16.0, (min(held), max(held))
+
+
+def test_a_repeated_command_is_answered_again_and_not_acted_on_twice(board: Board) -> None:
+    """The same frame twice (a retry after a lost reply): the same reply, counted
+    in fw_status.repeats; a read-only command is answered again, uncounted; the
+    same command with a new seq acts."""
+    board.ok(L.FW_CMD_SET_MODE, b"\x01")
+    frame = P.encode_frame(L.FW_CMD_SET_DUTY, 77, struct.pack("<h", 9000))
+    a, b2 = board.raw(frame), board.raw(frame)
+    assert a == b2 and a.id == L.FW_MSG_ACK and a.seq == 77
+    assert board.status()["repeats"] == 1
+    ping = P.encode_frame(L.FW_CMD_PING, 78)
+    assert board.raw(ping) == board.raw(ping)
+    assert board.status()["repeats"] == 1
+    # after another command the same frame is a new command: it acts again
+    board.ok(L.FW_CMD_SET_DUTY, struct.pack("<h", 0))
+    assert board.raw(frame) == a and board.status()["repeats"] == 1
+    board.ok(L.FW_CMD_STOP)
+
+
+def test_a_flood_of_commands_loses_no_frame_without_a_trace(board: Board) -> None:
+    """3000 PINGs back to back overflow the RX buffer: every one is answered,
+    NACKed as damaged, or lost with its bytes counted (fw_status.rx_overflows,
+    FW_F_RX_OVERFLOW in the next telemetry frame)."""
+    board.ok(L.FW_CMD_STREAM, P.pack("fw_stream", on=1, rate_hz=100))
+    frames = [P.encode_frame(L.FW_CMD_PING, 1 + i % 255) for i in range(3000)]
+    board.port.write(b"".join(frames))
+    acks = untrusted = 0
+    for _ in range(2):   # then a lone 0x00 ends what a lost delimiter left unfinished
+        end = time.monotonic() + 30
+        quiet_since = time.monotonic()
+        while time.monotonic() - quiet_since < 1.0 and time.monotonic() < end:
+            for p in board._packets():
+                quiet_since = time.monotonic()
+                if p.id == L.FW_MSG_ACK:
+                    acks += 1
+                elif p.id == L.FW_MSG_NACK and p.seq == 0:
+                    untrusted += 1
+        board.port.write(b"\x00")
+    during = list(board.telemetry)
+    board.telemetry.clear()
+    s = board.status()
+    board.keep_alive(0.1)
+    vanished = 3000 - acks - untrusted
+    print(f"flood of 3000 PINGs: {acks} answered, {untrusted} NACKed as damaged, {vanished} "
+          f"lost; {s['rx_overflows']} bytes counted lost, rx_errors {s['rx_errors']}")
+    assert vanished > 0 and s["rx_overflows"] >= vanished   # each lost frame lost >= 1 byte
+    assert s["rx_errors"] == untrusted
+    assert any(t["flags"] & L.FW_F_RX_OVERFLOW for t in during)
+    assert board.telemetry and not any(t["flags"] & L.FW_F_RX_OVERFLOW for t in board.telemetry)
 
 
 def test_encoder_counts_follow_the_plant(tmp_path: Path) -> None:
@@ -276,11 +433,11 @@ def test_watchdog_resets_a_hung_firmware_and_says_so() -> None:
     assert WDT_ELF.exists(), "make board-test builds the watchdog test ELF"
     b = Board("--realtime", elf=WDT_ELF)
     try:
-        time.sleep(0.5)                   # hangs at 200 ms, watchdog 120 ms
+        time.sleep(3.5)                   # hangs at 3 s, watchdog 120 ms
         v = P.unpack("fw_version", b.ok(L.FW_CMD_VERSION))
         assert v["reset_cause"] & L.FW_RESET_WATCHDOG
         s = b.status()
         assert s["reset_cause"] & L.FW_RESET_WATCHDOG and s["mode"] == L.FW_MODE_IDLE
-        assert s["uptime_ms"] < 400       # it restarted
+        assert s["uptime_ms"] < 2900      # it restarted
     finally:
         b.close()

@@ -10,12 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from host_helpers import control_rate, dominant_frequency, write_recording
 
 from stickslip import analysis, analysis_plots, cli, metrics, protocol
 from stickslip.analysis import Regime
 from stickslip.convergence import continuous_freqs, convergence_study, settled_n
 from stickslip.recorder import Recorder
 from stickslip.sim import ChainParams, DSNParams, Model, RigParams, SimSettings
+from stickslip.virtual_rig import VirtualRig
 
 H = 5e-4  # rig step, s
 STICK_SLIP = (0.3, 10.0)  # duty, pad force N: period ~0.26 s, ~12 % stuck
@@ -350,6 +352,37 @@ def test_analyze_a_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert 0.08 < s["stick_slip"]["stick_fraction"] < 0.2
     assert s["poincare"]["relative_spread"] < 0.05
     capsys.readouterr()
+
+
+def test_the_period_of_a_quantised_measured_speed_is_the_true_one(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The virtual rig stepped at 10 kHz, its rotor-1 speed estimated as the
+    firmware does at 1 kHz (counts over edge-timer ticks): the flat tops ripple
+    with maxima a few ms apart. analyze, plot and analyze's spectrum give the
+    period of the plant's true rotor-1 speed (its spectral peak) within 2 %."""
+    plan = [(1.0, 0.3, 0.5), (7.0, 0.3, 10.0)]       # (s, duty, N): stick-slip from ~1.8 s
+    vr = VirtualRig()
+    rate = 1.0 / vr.dt
+    n = [int(d * rate) for d, _, _ in plan]
+    duty = np.concatenate([np.full(k, u) for k, (_, u, _) in zip(n, plan)])
+    servo = np.concatenate([np.full(k, vr.servo_us_for(f)) for k, (_, _, f) in zip(n, plan)])
+    run, speeds = control_rate(vr.run(duty, servo, rate), round(rate / 1000))
+    rec = tmp_path / "rec"
+    write_recording(rec, run, plan, speeds)
+    steady = run.t >= 4.0
+    truth = 2 * np.pi / dominant_frequency(run.t[steady], run.true["w_rotor1"][steady])
+    # the ripple is there: by prominence alone, maxima 2-10 ms apart count as cycles
+    tp, _ = metrics.peak_times(run.t[steady], speeds["w_rotor"][steady])
+    assert np.diff(tp).min() < 0.01
+    assert cli.main(["analyze", str(rec), "--out", str(tmp_path / "a")]) == 0
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert s["stick_slip"]["period_s"] == pytest.approx(truth, rel=0.02)
+    assert 1.0 / s["psd"]["peaks_hz"][0] == pytest.approx(truth, rel=0.02)
+    assert s["stick_slip"]["regime"] == "stick_slip" and s["frames_lost"] == 0
+    capsys.readouterr()
+    assert cli.main(["plot", str(rec), "--out", str(tmp_path / "p.png"), "--json"]) == 0
+    m = json.loads(next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")))
+    assert m["period_s"] == pytest.approx(truth, rel=0.02)
 
 
 def test_analyze_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -279,8 +279,11 @@ def test_encoder_counts_match_the_plant_over_a_million_edges(tmp_path) -> None:
         err = [np.median(np.abs(c - np.interp(t + o, t_s, truth_count[k]))) for o in offsets]
         o = offsets[int(np.argmin(err))]
         assert min(err) <= 0.5, (k, min(err))
-        # within one count of the truth at that time, +-100 us for the step's jitter
-        w = [np.interp(t + o + dt, t_s, truth_count[k]) for dt in (-100e-6, 0.0, 100e-6)]
+        # within one count of the truth at that time, +-250 us for the step's jitter: at
+        # 11 kHz per encoder a control step takes ~750 us, and a command handled just
+        # before the next tick (a PING ~80 us, a STATUS ~160 us, ISRs on top) makes that
+        # step, and its encoder read, start up to ~200 us late
+        w = [np.interp(t + o + dt, t_s, truth_count[k]) for dt in (-250e-6, 0.0, 250e-6)]
         lo, hi = np.minimum.reduce(w), np.maximum.reduce(w)
         bad = np.flatnonzero((c < lo - 1) | (c > hi + 1))
         assert bad.size == 0, (k, o, bad[:5], c[bad[:5]], lo[bad[:5]], hi[bad[:5]])

@@ -69,11 +69,34 @@ def test_good_file(tmp_path: Path) -> None:
      "params.SPEED_KP = 5: allowed 0..1 duty/RPM"),
     ({"rate_hz": 10, "params": {"KP": 5}, "steps": [{"duration_s": 1, "duty": 0, "force_n": 0}]},
      "params.KP = 5: unknown parameter"),
+    # what the board would refuse once running: a rate that does not divide the
+    # control rate, set-points in idle mode; and steps the host cannot time
+    ({"rate_hz": 7, "steps": [{"duration_s": 1, "duty": 0, "force_n": 0}]},
+     "rate_hz = 7: allowed a divisor of 1000: 1, 2, 4, 5, 8, 10, 20, 25, 40, 50, 100, 125, 200, "
+     "250, 500, 1000"),
+    ({"rate_hz": 10, "mode": "idle", "steps": [{"duration_s": 1, "duty": 0, "force_n": 0}]},
+     "mode = 'idle': allowed 'rig' for set-point steps (idle turns everything off)"),
+    ({"rate_hz": 10, "steps": [{"duration_s": 1, "duty": 0, "force_n": 0},
+                               {"duration_s": 0.05, "duty": 0, "force_n": 0}]},
+     "steps[1].duration_s = 0.05: allowed >= 0.1 s: the host applies each set-point over the "
+     "serial link, 1-16 ms per command on a real USB port; shorter steps would be stretched"),
+    ({"rate_hz": 250, "mode": "hil", "hil": {"model": "rig", "step_rate_hz": 1000},
+      "steps": [{"duration_s": 0.099, "duty": 0.3, "force_n": 1}]},
+     "steps[0].duration_s = 0.099: allowed >= 0.1 s"),
 ])
 def test_bad_documents_name_field_value_and_allowed(doc: dict, expect: str) -> None:
     with pytest.raises(X.ExperimentError) as ei:
         X.parse(doc, "f.toml")
     assert expect in str(ei.value)
+
+
+def test_the_limits_themselves_are_allowed() -> None:
+    for rate in (1, 8, 125, 1000):
+        assert X.parse({"rate_hz": rate, "steps": [{"duration_s": 0.1, "duty": 0,
+                                                    "force_n": 0}]}).rate_hz == rate
+    hil = X.parse({"rate_hz": 250, "mode": "hil", "hil": {"model": "rig", "step_rate_hz": 1000},
+                   "steps": [{"duration_s": 0.1, "duty": 0.3, "force_n": 1}]})
+    assert hil.mode == "hil" and hil.steps[0].duration_s == 0.1
 
 
 def test_all_problems_reported_at_once() -> None:

@@ -232,6 +232,9 @@ unit = "N"
 """
 
 
+DEG_ANGLE = 'unit = "deg"\nresolution = 0.2'
+
+
 def _good_csv(n: int = 40) -> list[str]:
     lines = ["t_ms,duty,fcmd,wm,th,f"]
     lines += [f"{i:.1f},0.3,5,{100 + i},{3.0 * i},{4.9 + 0.01 * (i % 3)}" for i in range(n)]
@@ -272,6 +275,27 @@ BAD = {
                                      *_good_csv()[4:]],
                           ["line 4", "column 'duty' = 30", "outside -1..1", "channels.duty.unit"]),
     "bad TOML": ("[time\n", _good_csv(), ["not valid TOML"]),
+    # numbers outside a plausible range: a wrong unit or a typo, not a sensor
+    "absurd cpr": (GOOD_MAP.replace(DEG_ANGLE, 'unit = "count"\ncpr = 1e300'), _good_csv(),
+                   ["channels.theta_rotor1.cpr = 1e+300",
+                    "allowed 1..1e+07 counts per revolution"]),
+    "zero cpr": (GOOD_MAP.replace(DEG_ANGLE, 'unit = "count"\ncpr = 0.5'), _good_csv(),
+                 ["channels.theta_rotor1.cpr = 0.5", "allowed 1..1e+07"]),
+    "absurd scale": (GOOD_MAP.replace('unit = "rpm"', 'unit = "rpm"\nscale = -1e300'), _good_csv(),
+                     ["channels.w_motor.scale = -1e+300", "1e-09 <= |scale| <= 1e+09"]),
+    "zero scale": (GOOD_MAP.replace('unit = "rpm"', 'unit = "rpm"\nscale = 0'), _good_csv(),
+                   ["channels.w_motor.scale = 0", "1e-09 <= |scale| <= 1e+09"]),
+    "absurd offset": (GOOD_MAP.replace('unit = "rpm"', 'unit = "rpm"\noffset = 1e300'), _good_csv(),
+                      ["channels.w_motor.offset = 1e+300", "allowed -1e+09..1e+09"]),
+    "absurd noise": (GOOD_MAP.replace('unit = "rpm"', 'unit = "rpm"\nnoise_sd = 1e9'), _good_csv(),
+                     ["channels.w_motor.noise_sd = 1000000000", "rpm (up to 1000 in SI for a "
+                                                                "speed)"]),
+    "absurd resolution": (GOOD_MAP.replace("resolution = 0.2", "resolution = 1e-300"), _good_csv(),
+                          ["channels.theta_rotor1.resolution = 1e-300", "deg"]),
+    "absurd rate": (GOOD_MAP.replace('column = "t_ms"\nunit = "ms"', "rate_hz = 1e9"), _good_csv(),
+                    ["time.rate_hz = 1000000000.0", "allowed 0.1..1e+06 Hz"]),
+    "absurd tolerance": (GOOD_MAP.replace('unit = "ms"', 'unit = "ms"\ntolerance = 3'), _good_csv(),
+                         ["time.tolerance = 3", "allowed 1e-06..0.5"]),
 }
 
 
@@ -292,6 +316,28 @@ def test_bad_input_is_refused_by_name(case: str, tmp_path: Path,
     err = capsys.readouterr().err
     assert rc == 2 and all(w in err for w in words), err
     assert not (tmp_path / "out").exists()
+
+
+def test_runs_too_short_for_the_diagnosis_are_refused(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """A 10-row CSV run and 1 s recordings: the diagnosis needs 2 s (four restart
+    windows) and 200 samples."""
+    (tmp_path / "m.toml").write_text(GOOD_MAP)
+    for name in ("a", "b"):
+        (tmp_path / f"{name}.csv").write_text("\n".join(_good_csv(10)) + "\n")
+    out = tmp_path / "out"
+    assert cli.main(["diagnose", "--csv", str(tmp_path / "a.csv"), str(tmp_path / "b.csv"),
+                     "--map", str(tmp_path / "m.toml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'a.csv'}: too short for the diagnosis: 10 samples = 0.01 s" in err
+    assert "allowed at least 2 s (4 restart windows of 0.5 s) and at least 200 samples" in err
+    recs = [tmp_path / f"rec{i}" for i in range(2)]
+    for i, p in enumerate(recs):
+        _record(p, [(0.5, 0.5, 4.0), (0.5, 0.3, 10.0)], i + 1)
+    assert cli.main(["diagnose", *map(str, recs), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"{recs[0]}: too short for the diagnosis: 1000 samples = 1 s at 1000 Hz" in err
+    assert not out.exists()
 
 
 def test_the_good_input_of_those_cases_reads(tmp_path: Path) -> None:

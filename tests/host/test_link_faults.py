@@ -6,7 +6,7 @@ as a bad USB cable would. The host code is the normal Link/Rig/CLI.
 Exact checks: simboard logs every frame it dropped or corrupted (as the firmware
 sent it) and a summary at exit; the host must count each one as lost (and each
 corrupted one as a CRC error), deliver none of them and fill nothing in. Also: a
-dropped reply is a counted timeout, not retried; command seqs run 1..255; a pty with
+dropped reply is retried as the same frame and acted on once; command seqs run 1..255; a pty with
 no board behind it gives the clear timeout error; Ctrl-C during `stickslip run`
 exits 130 with the recording closed and the board stopped.
 
@@ -31,10 +31,12 @@ import pytest
 from stickslip import cli, recorder
 from stickslip import protocol as P
 from stickslip import simboard
+from stickslip.hil import HilBoard
 from stickslip.link import Link, LinkTimeout
 from stickslip.rig import Rig
 
 L = P.lib
+HIL_ELF = simboard.REPO / "out" / "firmware" / "hil.elf"
 TELEMETRY = f"0x{L.FW_MSG_TELEMETRY:02x}"
 
 
@@ -125,24 +127,97 @@ def test_drop_and_corrupt_together() -> None:
         range(got[0], got[-1] + 1))
 
 
-def test_dropped_replies_time_out_and_are_not_retried() -> None:
-    """All frames counted (no --fault-msg): every 4th reply never arrives; that
-    request times out (counted), nothing is retried, the next one works."""
-    sb = simboard.SimBoard(options=["--quiet", "--realtime", "--drop-tx-frame-every", "4"])
-    timed_out = []
-    with sb, Link(sb.port, timeout=1.5) as link:
-        for _ in range(12):
+def test_lost_replies_are_retried_and_a_command_acts_once() -> None:
+    """Every 2nd frame the board sends is lost (no --fault-msg: replies too). The
+    HIL image's HIL_RUN n is not idempotent (n more steps each time): a request
+    whose reply was lost is sent again as the same frame, the board answers the
+    repeat without running again, so the model ends exactly at the sum of the
+    runs asked for. Every lost reply is one counted retry; without retries the
+    request times out (counted)."""
+    sb = simboard.SimBoard(HIL_ELF, options=["--quiet", "--realtime",
+                                             "--drop-tx-frame-every", "2"])
+    with sb, Rig(sb.port, timeout=0.3, board_clock=sb.board_seconds, boot_timeout=10) as rig:
+        hil = HilBoard(rig)
+        rig.set_param("TIMEOUT_MS", 60000)
+        hil.configure("rig", 1000)
+        rig.set_mode("hil")
+        for _ in range(10):
+            hil.run(25)
+            hil.wait_paused()
+        assert hil.state().step == 250
+        st = rig.status()
+        stats = rig.link.stats
+        timed_out = 0
+        for _ in range(8):
             try:
-                link.request(L.FW_CMD_PING)
-            except LinkTimeout as e:
-                timed_out.append(int(re.search(r"seq (\d+)", str(e)).group(1)))
-        stats = link.stats
+                rig.ping(retries=0)
+            except LinkTimeout:
+                timed_out += 1
     frames, summary = _faults(sb.log)
-    assert [p.seq for p in frames["dropped"]] == timed_out and len(timed_out) == 3
-    assert all(p.id == L.FW_MSG_ACK and p.payload[0] == L.FW_CMD_PING
-               for p in frames["dropped"])
-    assert stats.timeouts == 3 and stats.tx_frames == 12 and stats.replies == 9
-    assert stats.unmatched_replies == 0 and summary["sent"] == 12
+    lost_replies = [p for p in frames["dropped"] if p.id in (L.FW_MSG_ACK, L.FW_MSG_NACK)]
+    lost_runs = [p for p in lost_replies if p.payload[0] == L.FW_CMD_HIL_RUN]
+    assert lost_runs, "no HIL_RUN reply was lost: the test shows nothing"
+    assert stats.retries == stats.retried_requests == len(lost_replies) - timed_out
+    assert st["repeats"] >= len(lost_runs)
+    assert timed_out >= 1 and stats.timeouts == timed_out
+    assert stats.retries > 0 and summary["dropped"] == len(frames["dropped"])
+
+
+def test_timeouts_follow_the_board_clock_when_it_falls_behind() -> None:
+    """The simulated board stopped for 1.5 s of wall time (as a loaded machine
+    starves it): its clock stands still, so a 0.3 s reply timeout on the board's
+    clock has not passed and the request is answered once it runs again; on the
+    wall clock alone it would have failed."""
+    with simboard.SimBoard(options=["--quiet", "--realtime"]) as sb:
+        assert sb.proc is not None
+        with Rig(sb.port, timeout=0.3, board_clock=sb.board_seconds) as rig:
+            for clocked in (True, False):
+                os.kill(sb.proc.pid, signal.SIGSTOP)
+                resume = threading.Timer(1.5, os.kill, (sb.proc.pid, signal.SIGCONT))
+                resume.start()
+                t0 = time.monotonic()
+                try:
+                    if clocked:
+                        rig.ping(retries=0)
+                        assert time.monotonic() - t0 > 1.4
+                    else:
+                        rig.link.board_clock = None
+                        with pytest.raises(LinkTimeout):
+                            rig.ping(retries=0)
+                finally:
+                    resume.join()
+            rig.link.board_clock = sb.board_seconds
+            rig.ping()
+            assert rig.link.stats.timeouts == 1
+
+
+def test_a_repeat_is_a_repeat_only_right_after_its_frame() -> None:
+    """The same state-changing frame twice in a row is a repeat (fw_status.repeats);
+    after another frame, or after more than TIMEOUT_MS of silence, it is a new
+    command again, also 65.5 s later, when the board's 16-bit record of the time
+    has wrapped (a fuzzer found that one)."""
+    with simboard.SimBoard(options=["--quiet"]) as sb, \
+            Rig(sb.port, timeout=2.0, board_clock=sb.board_seconds) as rig:
+        rig.set_param("TIMEOUT_MS", 60000)
+        frame = P.encode_frame(L.FW_CMD_SET_MODE, 200, bytes([L.FW_MODE_IDLE]))
+
+        def send_and_wait() -> None:
+            n = rig.link.stats.unmatched_replies
+            rig.link.write_raw(frame)
+            end = time.monotonic() + 10
+            while rig.link.stats.unmatched_replies == n:
+                assert time.monotonic() < end
+                time.sleep(0.001)
+
+        send_and_wait()
+        send_and_wait()
+        assert rig.status()["repeats"] == 1
+        send_and_wait()                       # after STATUS: a new command
+        t0 = sb.board_seconds()
+        while sb.board_seconds() - t0 < 65.6:  # silent, 65.6 s of board time (flat out)
+            time.sleep(0.05)
+        send_and_wait()
+        assert rig.status()["repeats"] == 1
 
 
 def test_seqs_skip_zero_and_late_replies_are_unmatched() -> None:
@@ -178,7 +253,7 @@ def test_ctrl_c_during_run_closes_the_recording_and_stops_the_board(tmp_path: Pa
     exp.write_text("rate_hz = 1000\nflush_interval_s = 0.05\n[[steps]]\n"
                    "duration_s = 60\nspeed_rpm = 30\nforce_n = 1\n")
     out = tmp_path / "rec"
-    with simboard.SimBoard(options=["--rig", "--quiet", "--realtime"]) as sb:
+    with simboard.SimBoard(options=["--rig", "--quiet", "--realtime"], calibrated=True) as sb:
         p = subprocess.Popen([sys.executable, "-m", "stickslip.cli", "run", str(exp), "--port",
                               sb.port, "--out", str(out)], stderr=subprocess.PIPE, text=True)
         lines: list[str] = []

@@ -37,8 +37,8 @@ def test_packed_layout_matches_the_c_compiler() -> None:
 
 def test_limits_are_consistent() -> None:
     assert P.MAX_PACKET == P.MAX_PAYLOAD + 4
-    # COBS adds one byte per 254 started, plus the delimiter
-    assert P.MAX_FRAME == P.MAX_PACKET + (P.MAX_PACKET + 253) // 254 + 1
+    # COBS adds one byte per 254 started, plus a delimiter before and after
+    assert P.MAX_FRAME == P.MAX_PACKET + (P.MAX_PACKET + 253) // 254 + 2
     assert P.TELEMETRY_SIZE <= P.MAX_PAYLOAD
     assert P.sizeof("fw_status") + 1 <= P.MAX_PAYLOAD  # ACK: command id + reply
     assert P.BAUD == 1_000_000
@@ -139,7 +139,7 @@ def test_packet_round_trip_random() -> None:
         pid, seq = rng.randrange(256), rng.randrange(256)
         pl = bytes(rng.randrange(256) for _ in range(rng.randrange(0, P.MAX_PAYLOAD + 1)))
         f = P.encode_frame(pid, seq, pl)
-        assert f.endswith(b"\x00") and f.count(0) == 1 and len(f) <= P.MAX_FRAME
+        assert f[0] == 0 and f[-1] == 0 and f.count(0) == 2 and len(f) <= P.MAX_FRAME
         assert P.decode_frame(f) == (pid, seq, pl)
 
 
@@ -167,6 +167,19 @@ def test_every_single_bit_flip_is_caught() -> None:
             out = sp.feed(bytes(bad))
             assert out == []
             assert sp.bad_frames + sp.crc_errors >= 1 or sp.pending > 0
+
+
+def test_a_frame_broken_by_a_lost_byte_never_takes_the_next_one_with_it() -> None:
+    """Any one byte of a frame lost on the wire (its delimiters included) costs
+    that frame alone: the next one still arrives."""
+    a = P.encode_frame(P.lib.FW_CMD_SET_FORCE, 7, b"\x00\x00\xa0\x41")
+    b = P.encode_frame(P.lib.FW_CMD_PING, 8)
+    for i in range(len(a)):
+        sp = P.FrameSplitter()
+        got = sp.feed(a[:i] + a[i + 1:] + b)
+        assert got[-1] == (P.lib.FW_CMD_PING, 8, b""), i
+        assert all(p != (P.lib.FW_CMD_SET_FORCE, 7, b"\x00\x00\xa0\x41") for p in got) or \
+            i in (0, len(a) - 1)  # only a lost delimiter leaves the frame whole
 
 
 def test_splitter_incremental_and_counters() -> None:

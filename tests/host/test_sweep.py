@@ -6,7 +6,6 @@ the simulated board."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -18,6 +18,8 @@ from stickslip import gap as G
 from stickslip import gap_rig as GR
 from stickslip.virtual_rig import VirtualRig
 
+import bench_json  # tools/bench/bench_json.py, next to this script
+
 ROOT = Path(__file__).resolve().parents[2]
 TARGET_S = 120.0
 N_RUNS, RUN_S, SEGMENT_S = 10, 60.0, 5.0
@@ -51,12 +53,7 @@ def main() -> int:
            "cores": os.cpu_count(), "verdict": d.verdict, "explanation": d.explanation,
            "machine": platform.machine()}
     print(json.dumps(res, indent=1))
-    bench = ROOT / "out" / "bench.json"
-    doc = json.loads(bench.read_text()) if bench.exists() else {}
-    doc["gap"] = res
-    bench.parent.mkdir(parents=True, exist_ok=True)
-    bench.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {bench.relative_to(ROOT)}")
+    print(f"wrote {bench_json.merge('gap', res).relative_to(ROOT)}")
     return 0
 
 

@@ -10,7 +10,6 @@ minutes at 1 kHz. Merges the key "hil" into out/bench.json.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -22,6 +21,8 @@ from stickslip import hil as H
 from stickslip import protocol as P
 from stickslip import simboard
 from stickslip.rig import FirmwareError, Rig
+
+import bench_json  # tools/bench/bench_json.py, next to this script
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "out"
@@ -51,9 +52,9 @@ def cases(long_s: float, short_s: float) -> list[tuple[str, str, int, int | None
 
 def wire_bytes(payload_len: int) -> int:
     """Bytes on the wire of one frame: COBS of id, seq, payload, CRC-16, plus
-    the delimiter (COBS adds one byte per 254)."""
+    the delimiters before and after it (COBS adds one byte per 254)."""
     raw = 2 + payload_len + 2
-    return raw + 1 + raw // 254 + 1
+    return raw + 1 + raw // 254 + 2
 
 
 def measure(name: str, model: str, rate: int, n_dof: int | None, steps: list[dict]) -> dict:
@@ -137,11 +138,9 @@ def main() -> int:
     }
     for k, v in summary.items():
         print(f"  {k}: {v}")
-    bench_file = OUT / "bench.json"
-    doc = json.loads(bench_file.read_text()) if bench_file.exists() else {}
-    doc["hil"] = {"measured_in": "simboard (simavr, ATmega328P at 16 MHz), flat out",
-                  "elf": str(ELF.relative_to(ROOT)), "cases": rows, "summary": summary}
-    bench_file.write_text(json.dumps(doc, indent=2) + "\n")
+    bench_file = bench_json.merge("hil", {
+        "measured_in": "simboard (simavr, ATmega328P at 16 MHz), flat out",
+        "elf": str(ELF.relative_to(ROOT)), "cases": rows, "summary": summary})
     print(f"wrote {bench_file.relative_to(ROOT)}")
     return 0
 

@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import argparse
 import configparser
-import json
 import platform
 import re
 import subprocess
 import sys
 from pathlib import Path
+
+import bench_json  # tools/bench/bench_json.py, next to this script
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "out"
@@ -135,17 +136,14 @@ def main() -> int:
         for k, v in summary.items():
             print(f"  {k}: {v}")
 
-    bench_file = OUT / "bench.json"
-    doc = json.loads(bench_file.read_text()) if bench_file.exists() else {}
-    doc["sim_c"] = {
+    bench_file = bench_json.merge("sim_c", {
         "host": {"machine": platform.machine(), "processor": platform.processor(),
                  "python": platform.python_version()},
         "avr": {"mcu": "atmega328p", "f_cpu_hz": F_CPU, "measured_in": "simavr, Timer1 at clk/1",
                 "bench_elf_size": size},
         "cases": rows,
         "summary": summary,
-    }
-    bench_file.write_text(json.dumps(doc, indent=2) + "\n")
+    })
     print(f"\nwrote {bench_file.relative_to(ROOT)}")
     return 0
 

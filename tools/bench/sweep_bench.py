@@ -37,6 +37,8 @@ from stickslip import reference as R
 from stickslip import sweep as S
 from stickslip.sim import RigParams, SimSettings
 
+import bench_json  # tools/bench/bench_json.py, next to this script
+
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "out"
 SWEEP = {"model": "rig", "direction": "up", "start": "rest", "settle_s": 30.0, "dwell_s": 30.0,
@@ -184,10 +186,7 @@ def main() -> int:
           f"{result['speedup_sweep_wall']:.0f}x (reference extrapolated "
           f"{ref_sweep_wall / 60:.0f} min)")
 
-    bench_file = OUT / "bench.json"
-    doc = json.loads(bench_file.read_text()) if bench_file.exists() else {}
-    doc["sweep"] = result
-    bench_file.write_text(json.dumps(doc, indent=2) + "\n")
+    bench_file = bench_json.merge("sweep", result)
     print(f"accuracy matched on every subset point: {result['all_matched']}; target met: "
           f"{result['meets_target']}; wrote {bench_file} (key sweep)")
     return 0
