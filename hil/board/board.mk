@@ -47,7 +47,8 @@ endif
 .PHONY: firmware flash flash-hil simboard board-test
 
 test: board-test
-pytest-host: $(FW_HEX) $(FW_OUT)/rig_proto_test.elf $(HIL_HEX) $(FW_OUT)/hil_perturbed.elf $(OUT)/bin/simboard
+pytest-host: $(FW_HEX) $(FW_OUT)/rig_proto_test.elf $(FW_OUT)/rig_wdt_test.elf $(HIL_HEX) \
+             $(FW_OUT)/hil_perturbed.elf $(OUT)/bin/simboard
 demo: $(FW_HEX) $(HIL_HEX) $(OUT)/bin/simboard
 bench: $(HIL_HEX) $(OUT)/bin/simboard
 
