@@ -73,6 +73,7 @@ bench: setup $(OUT)/bin/simavr_run
 	$(VENV)/bin/python tools/bench/run_bench.py
 	$(VENV)/bin/python tools/bench/hil_bench.py
 	$(VENV)/bin/python tools/bench/gap_bench.py
+	$(VENV)/bin/python tools/bench/gap_blind_bench.py
 	$(VENV)/bin/python tools/bench/sweep_bench.py
 	$(VENV)/bin/python tools/bench/host_memory.py
 	$(VENV)/bin/python tools/bench/lossy_link.py

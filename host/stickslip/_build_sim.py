@@ -46,6 +46,10 @@ SIM_C = os.path.normpath(os.path.join(HERE, "..", "..", "sim_c"))
 FRIC_MOD_STRUCT = """typedef struct {
     double pos_amp, pos_phase; /* normal x (1 + pos_amp cos(theta_last - pos_phase)) */
     double pos_add;            /* + pos_add cos(theta_last - pos_phase), N */
+    double pos_add_c2, pos_add_s2; /* + pos_add_c2 cos 2 theta + pos_add_s2 sin 2 theta, N */
+    double pos_c2, pos_s2, pos_c3, pos_s3; /* friction x (1 + c2 cos 2 theta + s2 sin 2 theta
+                                              + c3 cos 3 theta + s3 sin 3 theta): a warped
+                                              disc is not once per revolution */
     double dir_asym;           /* normal x (1 + dir_asym sign(w_last)) */
     double drift_rate;         /* normal x (1 + drift_rate t), t: s since the run's start */
     double drift_step, drift_tau; /* + drift_step exp(-t / drift_tau): a start that settles */
@@ -132,7 +136,9 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
         double th = (double)m->x[2u * m->n + 3u] + 6.283185307179586 * (double)m->turns;
         double c = cos(th - fx->pos_phase);
         double t = (double)k * dt_sample;
-        double f = 1.0 + fx->pos_amp * c + fx->drift_rate * t;
+        double f = 1.0 + fx->pos_amp * c + fx->drift_rate * t
+                   + fx->pos_c2 * cos(2.0 * th) + fx->pos_s2 * sin(2.0 * th)
+                   + fx->pos_c3 * cos(3.0 * th) + fx->pos_s3 * sin(3.0 * th);
         double nk;
         if (fx->drift_tau > 0.0) f += fx->drift_step * exp(-t / fx->drift_tau);
         if (wl > 0.0) f += fx->dir_asym;
@@ -142,7 +148,9 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
             double now = (double)ss_fric_curve(&m->fric, (ss_real)fabs(wl));
             if (now > 0.0) f *= (double)ss_fric_curve(&m->fric, (ss_real)w_mem) / now;
         }
-        nk = (normal[k] + (normal[k] > 0.0 ? fx->pos_add * c : 0.0)) * (f > 0.0 ? f : 0.0);
+        nk = (normal[k] + (normal[k] > 0.0 ? fx->pos_add * c + fx->pos_add_c2 * cos(2.0 * th)
+                                             + fx->pos_add_s2 * sin(2.0 * th) : 0.0))
+             * (f > 0.0 ? f : 0.0);
         /* a factor may push a valid force past the model's range: the physical
          * limit; a force out of range as given is refused below, not clamped */
         if (normal[k] < 0.0 || normal[k] > (double)m->normal_max || normal[k] != normal[k])

@@ -7,8 +7,10 @@ its blind validation on the virtual rig.
 * ``diagnose --csv RUN.csv... --map MAP.toml...``: the same on recordings from
   another rig (CSV files and a channel map, :mod:`stickslip.gap_io`; run names
   are the file stems); ``--export-csv RECORDING... --out DIR`` writes ours so.
-* ``diagnose --blind [--cases N]``: withheld-effect cases from the virtual rig,
-  diagnosed without being told; top-1 accuracy, false attribution, shrink.
+* ``diagnose --blind [--generator G] [--short]``: cases with a known truth from
+  the virtual rig and from an independently written generator, diagnosed
+  without being told; top-1 accuracy, effects left within the noise, false
+  attribution.
 
 Exit codes: 0 done, 1 an output could not be written, 2 bad arguments or input.
 """
@@ -29,6 +31,8 @@ from . import recorder
 from .cli_common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, error_for
 
 _err = error_for("diagnose")
+#: the largest --shift, samples
+SHIFT_MAX = 50
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -55,14 +59,59 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     names = [e.name for e in GR.library()]
     p.add_argument("--exclude", nargs="*", default=[], metavar="EFFECT", choices=names,
                    help="candidates left out of the library")
+    p.add_argument("--shift", type=int, default=0, metavar="SAMPLES",
+                   help="move the measurements this many samples later against the inputs "
+                        "before diagnosing (the correction a 'misaligned' verdict gives; "
+                        f"-{SHIFT_MAX}..{SHIFT_MAX}, default 0)")
     p.add_argument("--blind", action="store_true", help="run the blind validation instead")
     p.add_argument("--cases", type=int, default=None,
-                   help="--blind: effect rounds x 8 + 8 (default: the standard 32 cases)")
+                   help="--blind, virtual rig: effect rounds x 8 + 14 (default: the standard "
+                        "38 cases)")
+    p.add_argument("--generator", choices=("virtual", "independent", "both"), default="both",
+                   help="--blind: the truth: the virtual rig, the independently written "
+                        "generator (stickslip.gap_truth, read as CSV), or both (default)")
+    p.add_argument("--short", action="store_true",
+                   help="--blind: a subset of each generator's cases (the test suite's)")
     p.add_argument("--jobs", type=int, default=None, help="--blind: processes (default all)")
     p.add_argument("--validation", type=Path, default=None,
                    help="a blind-validation score (validation.json) to quote in the report")
     p.add_argument("--out", type=Path, default=Path("out/diagnosis"),
                    help="output directory (default out/diagnosis)")
+
+
+def _blind(args: argparse.Namespace) -> int:
+    """The blind validation on each generator asked for: every case printed as
+    it ends (stderr), the verdicts and the score (stdout), validation.json."""
+    gens = B.GENERATORS if args.generator == "both" else (
+        (B.GENERATORS[0],) if args.generator == "virtual" else (B.GENERATORS[1],))
+    scores, cases = {}, []
+    for gen in gens:
+        if gen == B.GENERATORS[0]:
+            rounds = 3 if args.cases is None else max(1, (args.cases - 14) // len(B.EFFECTS))
+            specs = B.standard_cases(1, 1, 1, 1, 1) if args.short else B.standard_cases(rounds)
+        else:
+            specs = B.truth_specs(short=args.short)
+        done = [0]
+
+        def tick(r: B.CaseResult, n: int = len(specs), gen: str = gen) -> None:
+            done[0] += 1
+            print(f"  [{gen} {done[0]}/{n}] {r.kind} {r.effect}: {r.verdict}", file=sys.stderr)
+        res = B.run_all(specs, args.jobs, gen, progress=tick)
+        for r in res:
+            print(f"{'ok  ' if r.correct else 'MISS'} {gen:11} {r.kind:7} {str(r.effect):32} -> "
+                  f"{r.verdict}: {', '.join(r.explanation) or '-'}")
+        scores[gen] = B.score(res)
+        cases += [r.__dict__ for r in res]
+    for gen, sc in scores.items():
+        print(B.describe_score(sc, gen))
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "validation.json").write_text(json.dumps(
+            {"scores": scores, "cases": cases}, indent=1, default=str) + "\n")
+    except OSError as e:
+        _err(f"cannot write {args.out}: {e}")
+        return EXIT_FAIL
+    return EXIT_OK
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -133,26 +182,7 @@ def command(args: argparse.Namespace) -> int:
         if args.recordings:
             _err("--blind takes no recordings")
             return EXIT_USAGE
-        rounds = 3 if args.cases is None else max(1, (args.cases - 8) // len(B.EFFECTS))
-        specs = B.standard_cases(rounds)
-        res = B.run_all(specs, args.jobs)
-        sc = B.score(res)
-        for r in res:
-            print(f"{'ok  ' if r.correct else 'MISS'} {r.kind:7} {str(r.effect):13} -> "
-                  f"{r.verdict}: {', '.join(r.explanation) or '-'}")
-        print(f"top-1 accuracy {100 * sc['top1_accuracy']:.0f} % over the "
-              f"{sc['effect_cases_detectable']} effect cases with a gap above the noise "
-              f"({100 * sc['top1_accuracy_all']:.0f} % over all {sc['effect_cases']}), false "
-              f"attribution {100 * sc['false_attribution_rate']:.0f} %, median shrink "
-              f"{100 * sc['median_shrink']:.0f} % over {sc['cases']} cases")
-        try:
-            args.out.mkdir(parents=True, exist_ok=True)
-            (args.out / "validation.json").write_text(json.dumps(
-                {"score": sc, "cases": [r.__dict__ for r in res]}, indent=1, default=str) + "\n")
-        except OSError as e:
-            _err(f"cannot write {args.out}: {e}")
-            return EXIT_FAIL
-        return EXIT_OK
+        return _blind(args)
     if args.csv is None and len(args.recordings) < 2:
         _err("at least two recordings are needed (one to fit, one to check)")
         return EXIT_USAGE
@@ -174,13 +204,19 @@ def command(args: argparse.Namespace) -> int:
         except ValueError as e:
             _err(f"{src}: too short for the diagnosis: {e}")
             return EXIT_USAGE
+    if not -SHIFT_MAX <= args.shift <= SHIFT_MAX:
+        _err(f"--shift {args.shift}: allowed -{SHIFT_MAX}..{SHIFT_MAX} samples")
+        return EXIT_USAGE
+    runs = [G.shifted(r, args.shift) for r in runs]
     lib = [e for e in GR.library() if e.name not in set(args.exclude)]
     blind = None
     if args.validation is not None:
         try:
-            blind = json.loads(args.validation.read_text())["score"]
-        except (OSError, ValueError, KeyError) as e:
-            _err(f"--validation {args.validation}: not a validation.json ({e})")
+            scores = json.loads(args.validation.read_text())["scores"]
+            blind = [B.describe_score(sc, gen) for gen, sc in scores.items()]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            _err(f"--validation {args.validation}: not a validation.json of "
+                 f"`stickslip diagnose --blind` ({e})")
             return EXIT_USAGE
     try:
         d = G.diagnose(GR.RigGapModel(), runs, lib, holdout=args.holdout,

@@ -411,14 +411,17 @@ def export_csv(recording: recorder.Recording | str | os.PathLike, out_csv: str |
     """Write one of our recordings as a CSV file and its channel map (next to
     it, ``.toml``): the board's time and encoder counts as recorded, the
     model's inputs and force reading as :func:`gap_rig.run_from_recording`
-    makes them. Returns the map's path."""
+    makes them (the counts one row later, as it takes them: each row's counts
+    are the state at the end of that row's duty). Returns the map's path."""
     rec = recording if isinstance(recording, recorder.Recording) else recorder.load(recording)
     out = Path(out_csv)
     run = GR.run_from_recording(out.stem, rec)
     params = rec.header.get("params", {})
     d = rec.data
-    table = np.column_stack([d["t_us"], run.inputs["duty"], run.inputs["force_cmd"],
-                             d["count_motor"], d["count_rotor"], run.outputs["force"]])
+    n = run.n
+    table = np.column_stack([d["t_us"][:n], run.inputs["duty"], run.inputs["force_cmd"],
+                             d["count_motor"][1:n + 1], d["count_rotor"][1:n + 1],
+                             run.outputs["force"]])
     np.savetxt(out, table, fmt=["%d", "%.17g", "%.17g", "%d", "%d", "%.17g"], delimiter=",",
                header="t_us,duty,force_cmd,count_motor,count_rotor1,force", comments="")
     path = out.with_suffix(".toml")

@@ -106,7 +106,7 @@ def _overlay(model: G.GapModel, best: G.GapModel | None, run: G.GapRun,
 
 
 def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
-          candidates: Sequence[Any], out: Path, *, blind: dict[str, Any] | None = None,
+          candidates: Sequence[Any], out: Path, *, blind: Sequence[str] | None = None,
           title: str = "sim-to-real gap diagnosis") -> tuple[Path, str | None]:
     """report.md, figures and diagnosis.json into ``out``; returns the report's
     path and, for an unexplained gap, where it is localized."""
@@ -129,8 +129,8 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     free.update({c.name: free_runs(extended(c.name), c.fit.values, hold) for c in ranked})
     best_model = best_values = free_best = None
     where_after = None
-    if d.verdict == "explained":
-        chosen = next(c for c in ranked if c.name == " + ".join(d.explanation))
+    chosen = d.chosen
+    if chosen is not None:
         best_model, best_values = extended(chosen.name), chosen.fit.values
         free_best = free[chosen.name]
         where_after = gap_where.localize(_where_runs(best_model, best_values, hold))
@@ -141,37 +141,52 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     hm = how_much(base, d.base.values, best_model, best_values, hold, free["base"], free_best)
     errors = {name: metric_errors(f, hold) for name, f in free.items()}
 
-    # "unexplained, localized at ...": where the gap is, next to the verdict
-    localized = "; ".join(where.summary()[:2]) if d.verdict == "unexplained" else None
+    # where the gap is (or what the named effect leaves), next to the verdict
+    localized = None
+    if d.verdict == "unexplained":
+        localized = "; ".join(where.summary()[:2])
+    elif d.verdict == "partly explained" and where_after is not None:
+        localized = "left: " + "; ".join(where_after.summary()[:2])
     L = [f"# {title}", "", f"**{d.summary()}**", ""]
     if localized:
         L += [f"**localized: {localized}**", ""]
     L += [f"- training runs: {', '.join(d.train)}; held out: {', '.join(d.holdout)}",
           f"- base model: {d.base.model_name}; fitted {', '.join(f'{k} = {v:.4g}' for k, v in d.base.values.items() if k in {p.name for p in base.params()})}",
           f"- held-out gap (mean normalised RMS residual over the outputs, "
-          f"{_compared_note(base)}): base {d.base_gap_holdout:.4f}, noise floor "
-          f"{d.noise_floor:.4f}"]
-    L += [f"- {m}" for m in d.messages]
+          f"{_compared_note(base)}): base {d.base_gap_holdout:.4f}; a perfect model would "
+          f"leave {d.floor.describe()} ({_floor_note(d.floor)})"]
+    L += [f"- {m}" for m in d.problems + d.messages]
+    L += ["", "| output | base held-out gap | a perfect model's (floor) | limit | above |",
+          "|---|---|---|---|---|"]
+    for o, v in d.floors().items():
+        L.append(f"| {o} | {v['gap']:.4f} | {v['floor']:.4f} +- {v['floor_sd']:.4f} | "
+                 f"{v['limit']:.4f} | {'yes' if o in d.above_floor else 'no'} |")
+    if d.alignment is not None:
+        L += ["", f"Alignment (best measurement shift per output, samples): "
+                  f"{d.alignment.describe()}"]
     L += ["", "## Where", ""] + [f"- {s}" for s in where.summary()] + ["", "![gap map](gap_map.png)", ""]
     L += ["## Which", "",
           "Each candidate is fitted on the training runs (its parameters and a bounded re-fit "
-          "of the base's), then scored on the held-out runs; shrink = 1 - held-out gap / base "
-          "held-out gap, with a bootstrap 95 % interval over held-out runs; dBIC on the "
+          "of the base's), then scored on the held-out runs; share = the part of the base's "
+          "gap above the floor it removes (per output, averaged), shrink = 1 - held-out gap / "
+          "base held-out gap, each with a bootstrap 95 % interval over held-out runs; dBIC on the "
           "training runs (negative favours the candidate); the errors of the bit's stick-slip "
           "severity and stick fraction in free runs against the measured, mean over held-out "
           "runs.", "",
-          "| rank | effect | held-out shrink | 95 % CI | dBIC | P(best) | significant | "
-          "severity error | stick-fraction error | fitted |",
-          "|---|---|---|---|---|---|---|---|---|---|"]
+          "| rank | effect | share above floor | 95 % CI | shrink | 95 % CI | dBIC | P(best) | "
+          "significant | severity error | stick-fraction error | fitted |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def errs(name: str) -> str:
         e = errors[name]
         return (f"{e.get('severity', math.nan):.3f} | {e.get('stick_fraction', math.nan):.3f}")
 
-    L.append(f"| - | base model | | | | | | {errs('base')} | |")
+    L.append(f"| - | base model | | | | | | | | {errs('base')} | |")
     for i, c in enumerate(ranked, 1):
         vals = ", ".join(f"{k.split('.')[-1]} {v:.3g}" for k, v in c.effect_values.items())
-        L.append(f"| {i} | {c.name} | {100 * c.shrink:.1f} % | {100 * c.shrink_ci[0]:.1f} .. "
+        L.append(f"| {i} | {c.name} | {100 * c.share:.0f} % | {100 * c.share_ci[0]:.0f} .. "
+                 f"{100 * c.share_ci[1]:.0f} % | {100 * c.shrink:.1f} % | "
+                 f"{100 * c.shrink_ci[0]:.1f} .. "
                  f"{100 * c.shrink_ci[1]:.1f} % | {c.delta_bic:.0f} | {c.p_best:.2f} | "
                  f"{'yes' if c.significant else 'no'} | {errs(c.name)} | {vals} |")
     ev = [c for c in d.candidates if c.evidence]
@@ -218,25 +233,30 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     if where_after is not None:
         L += ["", "![gap map after](gap_map_after.png)"]
     if blind:
-        L += ["", "## Validation (blind cases on the virtual rig)", "",
-              f"- {blind['cases']} cases ({blind['effect_cases']} with an effect, "
-              f"{blind['none_cases']} without, {blind['outside_cases']} outside the library)",
-              f"- top-1 accuracy {100 * blind['top1_accuracy']:.0f} % over the "
-              f"{blind['effect_cases_detectable']} effect cases with a gap above the noise "
-              f"({100 * blind.get('top1_accuracy_all', math.nan):.0f} % over all), "
-              f"false attribution "
-              f"{100 * blind['false_attribution_rate']:.0f} %, median shrink "
-              f"{100 * blind['median_shrink']:.0f} %"]
+        L += ["", "## Validation (blind cases)", ""]
+        L += [f"- {line}" for line in blind]
     (out / "report.md").write_text("\n".join(L) + "\n")
     doc = {"verdict": d.verdict, "explanation": d.explanation, "summary": d.summary(),
-           "localized": localized,
+           "localized": localized, "problems": d.problems,
            "base_gap_holdout": d.base_gap_holdout, "noise_floor": d.noise_floor,
+           "floor": {"method": d.floor.method, "per_output": d.floors(),
+                     "above": d.above_floor, "left_above": d.left_above},
+           "alignment": None if d.alignment is None else
+           {"shift": d.alignment.shift, "per_output": d.alignment.per_output},
+           "unidentified": d.unidentified,
            "ranking": [dict(c, stick_slip_errors=errors[c["effect"]]) for c in d.ranking()],
            "base_stick_slip_errors": errors["base"], "where": where.as_dict(), "how_much": hm,
            "per_output": per_output,
            "train": d.train, "holdout": d.holdout, "messages": d.messages, "blind": blind}
     (out / "diagnosis.json").write_text(json.dumps(doc, indent=1, default=_json) + "\n")
     return out / "report.md", localized
+
+
+def _floor_note(floor: G.Floor) -> str:
+    if floor.method == "simulated":
+        return (f"{len(floor.res)} simulated recordings of the held-out runs by the fitted "
+                "model, measured and scored as the runs")
+    return "the declared sensor noise; the model cannot simulate its measurement"
 
 
 def _compared_note(model: G.GapModel) -> str:

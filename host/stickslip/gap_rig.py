@@ -48,22 +48,78 @@ MIN_RUN_SAMPLES = 20 * WINDOW
 BASE_FIT = ("motor_Ke", "J_rotor1", "fric.mu_s", "fric.mu_c")
 
 
-def _delay(x: np.ndarray, samples: float) -> np.ndarray:
-    """x delayed by a (fractional) number of samples, the first value held."""
+def _delay(x: np.ndarray, samples: float, start: float | None = None) -> np.ndarray:
+    """x delayed by a (fractional) number of samples, ``start`` before it
+    (default: the first value held)."""
     if samples <= 0:
         return x
     t = np.arange(len(x)) - samples
-    return np.interp(t, np.arange(len(x)), x, left=x[0])
+    return np.interp(t, np.arange(len(x)), x, left=x[0] if start is None else start)
 
 
-def _lag(x: np.ndarray, tau_s: float, rate_hz: float) -> np.ndarray:
-    """First-order lag (exact for a zero-order-hold input), from x[0]."""
+def _second_order(x: np.ndarray, tau_s: float, zeta: float, rate_hz: float, start: float
+                  ) -> np.ndarray:
+    """x through a unit-gain second-order response (natural period 2 pi tau_s,
+    damping zeta: under 1 it overshoots, well above 1 it is a first-order lag
+    of about 2 zeta tau_s), exact for a zero-order-hold input, starting at rest
+    at ``start``."""
+    if tau_s <= 0:
+        return x
+    from scipy.signal import cont2discrete, lfilter
+
+    wn = 1.0 / tau_s
+    num, den, _ = cont2discrete(([wn * wn], [1.0, 2.0 * zeta * wn, wn * wn]), 1.0 / rate_hz,
+                                method="zoh")
+    return lfilter(np.ravel(num), den, x - start) + start
+
+
+def _slew(x: np.ndarray, max_per_sample: float, start: float) -> np.ndarray:
+    """x with its change limited to ``max_per_sample`` per sample, from
+    ``start``; piecewise (a ramp towards each constant stretch of x), so that
+    a stepped command costs its steps, not its samples."""
+    if not math.isfinite(max_per_sample):
+        return x
+    out = np.empty(len(x))
+    edges = np.concatenate([[0], np.flatnonzero(np.diff(x)) + 1, [len(x)]])
+    y = start
+    for i0, i1 in zip(edges[:-1].tolist(), edges[1:].tolist()):
+        v = float(x[i0])
+        k = np.arange(1, i1 - i0 + 1)
+        ramp = np.minimum(k * max_per_sample, abs(v - y))
+        out[i0:i1] = y + math.copysign(1.0, v - y) * ramp
+        y = float(out[i1 - 1])
+    return out
+
+
+def actuator(cmd: np.ndarray, rate_hz: float, fx: dict[str, float], start: float
+             ) -> np.ndarray:
+    """The brake force the servo makes of its command: rate-limited
+    (fx.act_slew, s per N; 0: none), a second-order response (act_tau,
+    act_zeta) or a first-order lag (act_tau without act_zeta), late by
+    act_delay, times act_gain; from the state the run starts in (``start``, N
+    of force: a released brake starts at 0, not settled at the first
+    command)."""
+    gain = fx.get("act_gain", 1.0)
+    x0 = start / gain if gain > 0 else 0.0
+    slew = fx.get("act_slew", 0.0)
+    y = _slew(cmd, 1.0 / (slew * rate_hz) if slew > 0 else math.inf, x0)
+    if "act_zeta" in fx:
+        y = _second_order(y, fx.get("act_tau", 0.0), fx["act_zeta"], rate_hz, x0)
+    else:
+        y = _lag(y, fx.get("act_tau", 0.0), rate_hz, x0)
+    return _delay(y, fx.get("act_delay", 0.0) * rate_hz, x0) * gain
+
+
+def _lag(x: np.ndarray, tau_s: float, rate_hz: float, start: float | None = None
+         ) -> np.ndarray:
+    """First-order lag (exact for a zero-order-hold input), from ``start``
+    (default: x[0], settled)."""
     if tau_s <= 0:
         return x
     a = math.exp(-1.0 / (rate_hz * tau_s))
     from scipy.signal import lfilter
 
-    y, _ = lfilter([1 - a], [1, -a], x, zi=[a * x[0]])
+    y, _ = lfilter([1 - a], [1, -a], x, zi=[a * (x[0] if start is None else start)])
     return y
 
 
@@ -102,8 +158,66 @@ class RigGapModel:
         return self._outputs(values, run,
                              measured_states(run, round(self.shoot_s * run.rate_hz)))
 
+    def violations(self, values: dict[str, float]) -> list[str]:
+        """Physical order the fitted values break: kinetic friction above static."""
+        p = E.with_params(self.rig, {k: x for k, x in values.items() if not k.startswith("fx.")})
+        if p.fric.mu_c > p.fric.mu_s:
+            return [f"fric.mu_c = {p.fric.mu_c:.4g} above fric.mu_s = {p.fric.mu_s:.4g} "
+                    "(kinetic friction above static)"]
+        return []
+
+    def synthesize(self, values: dict[str, float], run: GapRun,
+                   rng: np.random.Generator) -> GapRun:
+        """A recording this model would make of ``run``'s inputs at ``values``:
+        a free run from rest, measured as ``run`` was (the noise floor's
+        parametric bootstrap, gap.calibrated_floor): encoder angles quantised
+        to the step their declared speed noise stands for (encoder_speed's
+        inverse) from a random count phase, speeds derived over the same
+        window, the force reading with its declared white noise while the pad
+        is applied (0 when released, as read). Outputs without angles get
+        their declared white noise."""
+        sim, meas_force = self._simulate(values, run, None)
+        outputs, signals = {}, {}
+        angles = {"theta_motor": sim["theta_motor"], "theta_rotor1": sim["theta"]}
+        speed_of = {"w_motor": "theta_motor", "w_rotor1": "theta_rotor1"}
+        model_out = self._measured(sim, meas_force)
+        for o in self.outputs:
+            sd = run.noise.get(o, 0.0)
+            th = speed_of.get(o)
+            if th is not None and th in run.signals:
+                step = encoder_step(sd, run.rate_hz)
+                if step > 0:
+                    c = np.floor(angles[th] / step + rng.uniform())
+                    signals[th] = (c + 0.5) * step
+                else:
+                    signals[th] = angles[th].copy()
+                outputs[o] = E.window_speed(signals[th], WINDOW, run.rate_hz)
+            elif o == "force":
+                applied = run.inputs["force_cmd"] > 0
+                outputs[o] = np.where(applied, model_out[o] + sd * rng.standard_normal(run.n),
+                                      0.0)
+            else:
+                outputs[o] = model_out[o] + sd * rng.standard_normal(run.n)
+        return dataclasses.replace(run, name=f"{run.name}~synthetic", outputs=outputs,
+                                   signals={**run.signals, **signals})
+
     def _outputs(self, values: dict[str, float], run: GapRun,
                  resets: tuple[np.ndarray, np.ndarray] | None) -> dict[str, np.ndarray]:
+        sim, meas_force = self._simulate(values, run, resets)
+        return self._measured(sim, meas_force)
+
+    @staticmethod
+    def _measured(sim: dict[str, np.ndarray], meas_force: np.ndarray
+                  ) -> dict[str, np.ndarray]:
+        w = sim["w"]
+        return {"w_motor": E.window_mean(w[:, 0], WINDOW),
+                "w_rotor1": E.window_mean(w[:, -1], WINDOW), "force": meas_force}
+
+    def _simulate(self, values: dict[str, float], run: GapRun,
+                  resets: tuple[np.ndarray, np.ndarray] | None
+                  ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The chain's samples (Model.run_modified's, plus the motor's angle)
+        and the force the sensor reads."""
         v = dict(values)
         rig_fields = {k: x for k, x in v.items() if not k.startswith("fx.")}
         p = E.with_params(self.rig, rig_fields)
@@ -121,8 +235,13 @@ class RigGapModel:
             mag = mag * (1.0 - fx.get("v_loss", 0.0))
             duty = np.sign(duty) * mag
         force = run.inputs["force_cmd"]
-        force = _delay(_lag(force, fx.get("act_tau", 0.0), rate), fx.get("act_delay", 0.0) * rate)
-        force = force * fx.get("act_gain", 1.0)
+        # the brake and its sensor start where the run does (a recording starts
+        # with the brake released), not settled at the first command
+        first = run.outputs.get("force")
+        start = (float(first[0]) if first is not None and np.isfinite(first[0])
+                 else float(force[0]))
+        if any(k.startswith("act_") for k in fx):
+            force = actuator(force, rate, fx, start)
         every = max(1, math.ceil(1.0 / (rate * self.h_max) - 1e-9))
         try:
             m = Model(p, SimSettings(h=1.0 / (rate * every)), precision="double")
@@ -137,19 +256,25 @@ class RigGapModel:
                                  drift_step=fx.get("drift_step", 0.0),
                                  drift_tau=fx.get("drift_tau", 0.0),
                                  mem_tau=fx.get("mem_tau", 0.0),
+                                 pos_harmonics=tuple(fx.get(k, 0.0) for k in (
+                                     "pos_c2", "pos_s2", "pos_c3", "pos_s3")),
+                                 pos_add2=(fx.get("pos_add_c2", 0.0), fx.get("pos_add_s2", 0.0)),
                                  reset_at=None if resets is None else resets[0],
                                  reset_state=None if resets is None else resets[1])
         except ParameterError as e:
             raise SimulationRefused(str(e)) from None
-        w = out["w"]
-        w_m = E.window_mean(w[:, 0], WINDOW)
+        # the springs' twists (the first column is not a spring) add up to the
+        # motor's angle ahead of rotor 1's
+        out["theta_motor"] = out["theta"] + out["twist"][:, 1:].sum(axis=1)
         if "pos_add" in fx:      # the run-out's force change is real: the sensor sees it
-            force = np.where(force > 0, force + fx["pos_add"]
-                             * np.cos(out["theta"] - fx.get("pos_phase", 0.0)), 0.0)
-        meas_force = _delay(_lag(force, fx.get("sens_tau", 0.0), rate),
-                            fx.get("sens_delay", 0.0) * rate)
-        return {"w_motor": w_m, "w_rotor1": E.window_mean(w[:, -1], WINDOW),
-                "force": meas_force}
+            th = out["theta"]
+            ripple = (fx["pos_add"] * np.cos(th - fx.get("pos_phase", 0.0))
+                      + fx.get("pos_add_c2", 0.0) * np.cos(2 * th)
+                      + fx.get("pos_add_s2", 0.0) * np.sin(2 * th))
+            force = np.where(force > 0, force + ripple, 0.0)
+        meas_force = _delay(_lag(force, fx.get("sens_tau", 0.0), rate, start),
+                            fx.get("sens_delay", 0.0) * rate, start)
+        return out, meas_force
 
 
 @dataclass
@@ -160,6 +285,14 @@ class RigEffect:
     name: str
     description: str
     extra: list[Param]
+    #: a re-fit of the model's own parameters, not an effect: never named as a
+    #: cause; an effect must beat it (gap.diagnose)
+    refit_only: bool = False
+    #: parameters that are time shifts, s (a fitted total within a few samples
+    #: is a misalignment as much as a delay: gap.diagnose does not name it)
+    delays: tuple[str, ...] = ()
+    #: and the ranges of its other parameters that mean "no effect" (name -> (lo, hi))
+    neutral: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def params(self) -> list[Param]:
         return list(self.extra)
@@ -168,8 +301,13 @@ class RigEffect:
         return model.with_extra(self.extra, self.name)
 
 
+#: The "parameters" pseudo-candidate's range: within this factor of the nominal.
+REFIT_FACTOR = 1.3
+
+
 def library(rig: RigParams | None = None) -> list[RigEffect]:
-    """The candidate library (11 effects)."""
+    """The candidate library: 11 effects and the re-fit of the base's fixed
+    parameters that every effect must beat ("parameters", refit_only)."""
     p = rig or RigParams()
     f = p.fric
     return [
@@ -194,19 +332,30 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
                    Param("fx.mem_tau", 0.0, 0.0, 0.2, "s")]),
         RigEffect("direction_friction", "friction depends on the direction of slip",
                   [Param("fx.dir_asym", 0.0, -0.3, 0.3)]),
-        RigEffect("position_friction", "friction and pad force vary once per revolution "
-                  "of rotor 1", [Param("fx.pos_amp", 0.0, 0.0, 0.5),
-                                 Param("fx.pos_add", 0.0, 0.0, 5.0, "N"),
-                                 Param("fx.pos_phase", 0.0, -math.pi, math.pi, "rad")]),
+        RigEffect("position_friction", "friction and pad force vary with the angle of "
+                  "rotor 1: once per revolution (an eccentric disc), and in the second and "
+                  "third harmonics (a warped one)",
+                  [Param("fx.pos_amp", 0.0, 0.0, 0.5),
+                   Param("fx.pos_add", 0.0, 0.0, 5.0, "N"),
+                   Param("fx.pos_phase", 0.0, -math.pi, math.pi, "rad")]
+                  + [Param(f"fx.pos_{k}", 0.0, -0.4, 0.4) for k in ("c2", "s2", "c3", "s3")]
+                  + [Param(f"fx.pos_add_{k}", 0.0, -3.0, 3.0, "N") for k in ("c2", "s2")]),
         RigEffect("backlash", "free play in the motor coupling: shaft 1 carries no torque "
                   "within the play", [Param("fx.play", 0.0, 0.0, 0.2, "rad")]),
-        RigEffect("actuator_lag", "the brake servo lags the command and falls short of it",
-                  [Param("fx.act_tau", 0.0, 0.0, 0.3, "s"),
+        RigEffect("actuator_lag", "the brake servo lags the command and falls short of it: "
+                  "a slew-rate limit, a second-order response (or, overdamped, a lag), a "
+                  "dead time and a gain, from the state the run starts in",
+                  [Param("fx.act_tau", 0.0, 0.0, 0.15, "s"),
+                   Param("fx.act_zeta", 1.0, 0.2, 3.0),
+                   Param("fx.act_slew", 0.0, 0.0, 0.05, "s/N"),
                    Param("fx.act_delay", 0.0, 0.0, 0.1, "s"),
-                   Param("fx.act_gain", 1.0, 0.5, 1.2)]),
+                   Param("fx.act_gain", 1.0, 0.5, 1.2)],
+                  delays=("fx.act_tau", "fx.act_delay"),
+                  neutral={"fx.act_gain": (0.97, 1.03), "fx.act_slew": (0.0, 1e-3)}),
         RigEffect("sensor_delay", "the force sensor reads late (delay and lag)",
                   [Param("fx.sens_delay", 0.0, 0.0, 0.1, "s"),
-                   Param("fx.sens_tau", 0.0, 0.0, 0.1, "s")]),
+                   Param("fx.sens_tau", 0.0, 0.0, 0.1, "s")],
+                  delays=("fx.sens_delay", "fx.sens_tau")),
         RigEffect("friction_drift", "friction drifts over time: a trend, and a start "
                   "that settles (a pad cooling or warming from where the run began)",
                   [Param("fx.drift_rate", 0.0, -0.05, 0.05, "1/s"),
@@ -215,6 +364,12 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
         RigEffect("bearing_coulomb", "bearing Coulomb losses differ",
                   [Param("tc_motor", p.tc_motor, 0.0, 20.0 * p.tc_motor, "N m"),
                    Param("tc_rotor1", p.tc_rotor1, 0.0, 50.0 * p.tc_rotor1, "N m")]),
+        RigEffect("parameters", "no unmodelled effect: the chain's stiffnesses and the other "
+                  "inertias (held fixed in the base fit) are off",
+                  [Param(n, v, v / REFIT_FACTOR, v * REFIT_FACTOR, u) for n, v, u in (
+                      ("k_shaft1", p.k_shaft1, "N m/rad"), ("k_shaft2", p.k_shaft2, "N m/rad"),
+                      ("J_motor", p.J_motor, "kg m^2"), ("J_rotor2", p.J_rotor2, "kg m^2"))],
+                  refit_only=True),
     ]
 
 
@@ -249,6 +404,12 @@ def measured_states(run: GapRun, every: int) -> tuple[np.ndarray, np.ndarray] | 
     return k, states
 
 
+def encoder_step(speed_sd: float, rate_hz: float) -> float:
+    """The encoder step, rad, whose quantisation the declared noise of a
+    speed derived by encoder_speed stands for (its inverse)."""
+    return float(speed_sd * math.sqrt(6.0) * WINDOW / rate_hz)
+
+
 def encoder_speed(theta: np.ndarray, step_rad: float, rate_hz: float
                   ) -> tuple[np.ndarray, float]:
     """An encoder angle's speed over the window, rad/s, and its declared noise
@@ -278,31 +439,42 @@ def run_from_virtual(name: str, run: Any, force_cmd: np.ndarray,
 
 
 def run_from_recording(name: str, rec: Any) -> GapRun:
-    """A GapRun from a rig recording of ``stickslip run``: the applied duty and
-    the schedule's force set-points (its "setpoint" events) are the inputs;
-    encoder speeds and the force reading the outputs."""
+    """A GapRun from a rig recording of ``stickslip run``.
+
+    Inputs: the applied duty, and the force the servo pulse of the same row
+    asks for under the nominal servo map (:meth:`VirtualRig.force_for`): the
+    firmware's force loop moves the pulse every step, so the pulse, not the
+    schedule's set-point, is what the brake was told. Outputs: the encoder
+    speeds and the force reading.
+
+    Sample convention (firmware/control.c): at step k the firmware reads the
+    encoders, then applies duty[k] and pulse[k] until step k + 1; telemetry
+    row k carries the counts read at step k, i.e. the state before duty[k]
+    acted. The model's row k is the state at the end of that step, so the
+    counts are taken one row later (the run is one sample shorter). The force
+    reading is taken as logged (on the simulated board it fits best so)."""
+    from .virtual_rig import VirtualRig
+
     fr = E.FitRun.from_recording(name, rec)
     d = rec.data
-    n = len(d)
-    cmd = np.zeros(n)
-    for e in rec.events:
-        if e.get("kind") == "setpoint":
-            f = (e.get("applied") or {}).get("force_n", (e.get("requested") or {}).get("force_n"))
-            if f is not None:
-                cmd[min(int(e.get("row", 0)), n):] = float(f)
     params = rec.header.get("params", {})
     gain = float(params.get("FORCE_GAIN", 0.05))
+    servo_us = np.asarray(d["servo_us"], float)
+    cmd = VirtualRig().force_for(servo_us)
     reading = np.asarray(d["force"], float) + 0.5 * gain
-    released = np.asarray(d["servo_us"]) <= float(params.get("SERVO_MIN_US", 1000))
+    released = servo_us <= float(params.get("SERVO_MIN_US", 1000))
     reading[released] = 0.0
-    w_m, sd_m = encoder_speed(fr.theta_motor, 2 * np.pi / float(params.get("CPR_MOTOR", 2048)),
+    n = len(cmd) - 1
+    th_m, th_r = fr.theta_motor[1:], fr.theta_rotor1[1:]
+    w_m, sd_m = encoder_speed(th_m, 2 * np.pi / float(params.get("CPR_MOTOR", 2048)),
                               fr.rate_hz)
-    w_r, sd_r = encoder_speed(fr.theta_rotor1, 2 * np.pi / float(params.get("CPR_ROTOR", 2048)),
+    w_r, sd_r = encoder_speed(th_r, 2 * np.pi / float(params.get("CPR_ROTOR", 2048)),
                               fr.rate_hz)
+    reading, released = reading[:n], released[:n]
     f_sd = math.hypot(E.reading_noise(reading, ~released), gain / math.sqrt(12.0))
-    return GapRun(name, fr.rate_hz, {"duty": fr.duty, "force_cmd": cmd},
+    return GapRun(name, fr.rate_hz, {"duty": fr.duty[:n], "force_cmd": cmd[:n]},
                   {"w_motor": w_m, "w_rotor1": w_r, "force": reading},
-                  {"theta_motor": fr.theta_motor, "theta_rotor1": fr.theta_rotor1}, {},
+                  {"theta_motor": th_m, "theta_rotor1": th_r}, {},
                   {"w_motor": sd_m, "w_rotor1": sd_r, "force": f_sd})
 
 
@@ -354,5 +526,5 @@ def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dic
 
 
 __all__ = ["BASE_FIT", "MIN_RUN_S", "MIN_RUN_SAMPLES", "OUTPUTS", "RigEffect", "RigGapModel",
-           "check_run_length", "encoder_speed", "library", "measured_states",
+           "check_run_length", "encoder_speed", "encoder_step", "library", "measured_states",
            "run_from_recording", "run_from_virtual", "signatures"]

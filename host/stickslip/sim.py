@@ -342,12 +342,17 @@ class Model:
                      sample_dt: float, *, pos_amp: float = 0.0, pos_phase: float = 0.0,
                      pos_add: float = 0.0, dir_asym: float = 0.0, drift_rate: float = 0.0,
                      drift_step: float = 0.0, drift_tau: float = 0.0,
-                     mem_tau: float = 0.0, reset_at: np.ndarray | None = None,
+                     mem_tau: float = 0.0, pos_harmonics: tuple[float, float, float, float]
+                     = (0.0, 0.0, 0.0, 0.0), pos_add2: tuple[float, float] = (0.0, 0.0),
+                     reset_at: np.ndarray | None = None,
                      reset_state: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """As :meth:`run_inputs`, with each sample's normal force scaled from the
         state at its start (ss_host_run_modified): plus pos_add cos(theta -
-        pos_phase) N of the last inertia's angle, times 1 + pos_amp cos(theta -
-        pos_phase), 1 +- dir_asym by its direction, 1 + drift_rate t + drift_step
+        pos_phase) + a2 cos 2 theta + b2 sin 2 theta N (``pos_add2`` = (a2, b2))
+        of the last inertia's angle, times 1 + pos_amp cos(theta -
+        pos_phase) + c2 cos 2 theta + s2 sin 2 theta + c3 cos 3 theta + s3 sin 3
+        theta (``pos_harmonics`` = (c2, s2, c3, s3)), 1 +- dir_asym by its
+        direction, 1 + drift_rate t + drift_step
         exp(-t / drift_tau) (t in s, sample_dt per sample; no step for drift_tau
         0), and, with mem_tau > 0, the sliding curve's ratio at a lagged slip
         speed to the present one (friction with memory). Friction
@@ -372,7 +377,13 @@ class Model:
         fx = ffi.new("ss_host_fric_mod *", {"pos_amp": pos_amp, "pos_phase": pos_phase,
                                              "pos_add": pos_add, "dir_asym": dir_asym,
                                              "drift_rate": drift_rate, "drift_step": drift_step,
-                                             "drift_tau": drift_tau, "mem_tau": mem_tau})
+                                             "drift_tau": drift_tau, "mem_tau": mem_tau,
+                                             "pos_c2": pos_harmonics[0],
+                                             "pos_s2": pos_harmonics[1],
+                                             "pos_c3": pos_harmonics[2],
+                                             "pos_s3": pos_harmonics[3],
+                                             "pos_add_c2": pos_add2[0],
+                                             "pos_add_s2": pos_add2[1]})
         k = u.size
         w = np.zeros((k, self.n))
         twist = np.zeros((k, self.n))

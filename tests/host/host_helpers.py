@@ -91,15 +91,22 @@ def control_rate(run: VirtualRigRun, every: int) -> tuple[VirtualRigRun, dict[st
 
 
 def write_recording(path: Path, run: Any, plan: Sequence[tuple[float, float, float]],
-                    speeds: dict[str, np.ndarray] | None = None) -> None:
+                    speeds: dict[str, np.ndarray] | None = None,
+                    firmware_order: bool = False) -> None:
     """A virtual-rig run written as `stickslip run` records it: telemetry rows,
     the plant's sensor constants as the firmware's parameters, and a
     "setpoint" event at the start of each (duration s, duty, force N) segment;
-    ``speeds``: w_motor and w_rotor (else 0, as the tests that read counts only)."""
+    ``speeds``: w_motor and w_rotor (else 0, as the tests that read counts only).
+    ``firmware_order``: each row's counts as the firmware reads them, before
+    that row's duty acts (the virtual rig's row k is after it: row k takes
+    row k - 1's, the first row the rest counts 0)."""
     rows = np.zeros(run.t.size, dtype=P.TELEMETRY_DTYPE)
     rows["step"] = np.arange(rows.size) + 1
     rows["t_us"] = np.round(run.t * 1e6).astype(np.uint32)
-    rows["count_motor"], rows["count_rotor"] = run.count_motor, run.count_rotor1
+    cm, cr = np.asarray(run.count_motor), np.asarray(run.count_rotor1)
+    if firmware_order:
+        cm, cr = np.concatenate([[0], cm[:-1]]), np.concatenate([[0], cr[:-1]])
+    rows["count_motor"], rows["count_rotor"] = cm, cr
     rows["force"] = run.force_n
     rows["duty"] = np.round(run.duty * 32767).astype(np.int16)
     rows["servo_us"] = np.round(run.servo_us).astype(np.uint16)

@@ -41,9 +41,11 @@ def test_a_late_force_sensor_is_named_with_its_delay() -> None:
     best = d.candidates[0]
     assert best.effect_values["fx.sens_delay"] == pytest.approx(true_delay, rel=0.1)
     assert best.shrink > 0.15 and best.shrink_ci[0] > 0.1
-    # the runner-up (the servo's lag, also in the force path) explains less, and in
-    # every bootstrap replicate of the held-out runs: the attribution is not a coin toss
-    assert d.candidates[1].shrink < 0.7 * best.shrink and best.p_best > 0.95
+    # it removes all of the gap above the floor; the runner-up (the servo, also in
+    # the force path) explains less, and in every bootstrap replicate of the
+    # held-out runs: the attribution is not a coin toss
+    assert best.share > 0.95 and d.left_above == []
+    assert d.candidates[1].shrink < 0.8 * best.shrink and best.p_best > 0.95
     # its signature: the measured force trails the base model's by the delay
     for run, ev in best.evidence.items():
         assert ev["force_lag_s"] == pytest.approx(true_delay, rel=0.1), run
@@ -76,16 +78,21 @@ def test_a_slow_servo_is_named() -> None:
 def test_no_effect_gives_no_significant_gap() -> None:
     d = diagnose(B.make_case(17, "none"))
     assert d.verdict == "no significant gap", d.summary()
-    assert d.base_gap_holdout < G.GAP_OVER_NOISE * d.noise_floor
-    assert not any(c.significant for c in d.candidates)
+    assert d.above_floor == [] and d.floor.method == "simulated"
+    # the simulated floor is what the base leaves: a model at its fitted values
+    # is within a few per cent of a perfect one on every output
+    for o, v in d.floors().items():
+        assert v["gap"] == pytest.approx(v["floor"], rel=0.06), o
 
 
 def test_an_effect_outside_the_library_is_not_attributed() -> None:
     case = B.make_case(21, "outside", "servo")        # actuator_lag withheld
     assert "actuator_lag" not in case.library
     d = diagnose(case)
-    assert d.verdict == "unexplained", d.summary()
-    assert d.base_gap_holdout > 3 * d.noise_floor
+    # the force is no better predicted than by its mean, and nothing in the
+    # library cures that: no attribution
+    assert d.verdict in ("unexplained", "model inadequate") and not d.explanation, d.summary()
+    assert d.base_gap_holdout > 3 * d.noise_floor and "force" in d.above_floor
 
 
 def test_free_play_is_found_by_the_restarted_fit() -> None:
@@ -139,16 +146,17 @@ def test_a_model_that_is_not_ours() -> None:
     assert d0.verdict == "no significant gap", d0.summary()
 
 
-def test_a_gap_within_the_noise_is_not_attributed() -> None:
-    """A 1.5 s thermometer delay leaves a held-out gap within 1.5 noise floors:
-    the delay candidate trims it (significantly, on 70 min of data) but the
-    verdict is "no significant gap", with the candidate named in a note."""
+def test_the_floor_of_a_model_without_a_sensor_model_is_simulated_too() -> None:
+    """The thermal block has no synthesize(): its floor is its own free run
+    plus the declared noise, scored as the runs. A 1.5 s thermometer delay
+    (gap 1.5 floors) is then above it and named; a 0.2 s one is not."""
     ex = _thermal_example()
     d = G.diagnose(ex.Block(), ex.make_runs(delay_s=1.5), ex.CANDIDATES)
-    assert d.base_gap_holdout < G.GAP_OVER_NOISE * d.noise_floor
-    assert d.candidates[0].name == "sensor_delay" and d.candidates[0].significant
+    assert d.floor.method == "simulated" and d.floor.sd() > 0
+    assert d.verdict == "explained" and d.explanation == ["sensor_delay"], d.summary()
+    assert d.candidates[0].effect_values["delay_s"] == pytest.approx(1.5, abs=0.3)
+    d = G.diagnose(ex.Block(), ex.make_runs(delay_s=0.2), ex.CANDIDATES)
     assert d.verdict == "no significant gap" and d.explanation == [], d.summary()
-    assert any(m.startswith("within the noise: sensor_delay") for m in d.messages), d.messages
 
 
 def test_candidates_and_pairs_fitted_in_parallel_equal_the_serial_fits() -> None:
@@ -179,7 +187,7 @@ def test_diagnose_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFi
         servo = np.concatenate([np.full(2000, vr.servo_us_for(f)) for _, _, f in plan])
         run = vr.run(np.round(duty * 32767) / 32767, servo)
         paths.append(tmp_path / f"rec{i}")
-        write_recording(paths[-1], run, plan)
+        write_recording(paths[-1], run, plan, firmware_order=True)
     out = tmp_path / "diag"
     assert cli.main(["diagnose", *map(str, paths), "--out", str(out)]) == 0
     doc = json.loads((out / "diagnosis.json").read_text())

@@ -28,8 +28,8 @@ LBF = 0.45359237 * 9.80665         # N: the pound (kg) times standard gravity
 RPM = 2.0 * math.pi / 60.0         # rad/s
 DEG = math.pi / 180.0              # rad
 # (duration s, duty, force N) per segment: short runs keep the diagnosis fast
-PLANS = [[(1.0, 0.5, 4.0), (1.0, 0.3, 10.0)], [(1.0, 0.7, 2.0), (1.0, 0.35, 12.0)],
-         [(1.0, 0.4, 6.0), (1.0, 0.3, 9.0)]]
+PLANS = [[(1.0, 0.5, 4.0), (1.1, 0.3, 10.0)], [(1.0, 0.7, 2.0), (1.1, 0.35, 12.0)],
+         [(1.0, 0.4, 6.0), (1.1, 0.3, 9.0)]]
 
 
 def _record(path: Path, plan: list[tuple[float, float, float]], seed: int) -> None:
@@ -39,7 +39,8 @@ def _record(path: Path, plan: list[tuple[float, float, float]], seed: int) -> No
     n = [int(d * RATE) for d, _, _ in plan]
     duty = np.concatenate([np.full(k, u) for k, (_, u, _) in zip(n, plan)])
     servo = np.concatenate([np.full(k, vr.servo_us_for(f)) for k, (_, _, f) in zip(n, plan)])
-    write_recording(path, vr.run(np.round(duty * 32767) / 32767, servo, RATE), plan)
+    write_recording(path, vr.run(np.round(duty * 32767) / 32767, servo, RATE), plan,
+                    firmware_order=True)
 
 
 @pytest.fixture(scope="module")
@@ -90,9 +91,10 @@ def test_other_units_angles(recordings: list[Path], tmp_path: Path) -> None:
     rec = recorder.load(recordings[1])
     direct = GR.run_from_recording("r", rec)
     cpr = 2048
-    th_m = (rec.data["count_motor"] + 0.5) * (360.0 / cpr)
+    # the run takes each row's counts from the next row (gap_rig.run_from_recording)
+    th_m = (rec.data["count_motor"][1:] + 0.5) * (360.0 / cpr)
     _write_csv(tmp_path / "r.csv", {
-        "t_ms": rec.data["t_us"] / 1000.0, "duty_pct": direct.inputs["duty"] * 100.0,
+        "t_ms": rec.data["t_us"][:direct.n] / 1000.0, "duty_pct": direct.inputs["duty"] * 100.0,
         "fcmd_kN": direct.inputs["force_cmd"] / 1000.0, "mot_deg": th_m,
         "rot_rev": direct.signals["theta_rotor1"] / (2 * math.pi),
         "load_lbf": direct.outputs["force"] / LBF})
@@ -133,7 +135,7 @@ def test_other_units_speeds(recordings: list[Path], tmp_path: Path) -> None:
         "duty": direct.inputs["duty"][k], "fcmd": direct.inputs["force_cmd"][k],
         "wm_rpm": direct.outputs["w_motor"][k] / RPM,
         "wr_degs": direct.outputs["w_rotor1"][k] / DEG,
-        "half_counts": 2.0 * rec.data["count_rotor"][k],       # a x8 count logged as x4
+        "half_counts": 2.0 * rec.data["count_rotor"][1:][k],       # a x8 count logged as x4
         "load_kgf": direct.outputs["force"][k] / 9.80665})
     (tmp_path / "m.toml").write_text(f"""
 [time]
@@ -336,7 +338,7 @@ def test_runs_too_short_for_the_diagnosis_are_refused(tmp_path: Path,
         _record(p, [(0.5, 0.5, 4.0), (0.5, 0.3, 10.0)], i + 1)
     assert cli.main(["diagnose", *map(str, recs), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert f"{recs[0]}: too short for the diagnosis: 1000 samples = 1 s at 1000 Hz" in err
+    assert f"{recs[0]}: too short for the diagnosis: 999 samples = 0.999 s at 1000 Hz" in err
     assert not out.exists()
 
 

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Gap-diagnosis benchmark: 10 runs x 60 s at 1 kHz of the virtual rig (a slow
-brake servo withheld from the tool), 10 candidates; wall time of the whole
-diagnosis against the target of 2 min on 2 cores. Merges key "gap" into
-out/bench.json."""
+brake servo), the whole candidate library; wall time of the whole diagnosis
+(noise-floor calibration included) against the target of 2 min on 2 cores.
+Merges key "gap" into out/bench.json."""
 from __future__ import annotations
 
 import json
@@ -43,7 +43,7 @@ def runs() -> list[G.GapRun]:
 
 def main() -> int:
     data = runs()
-    lib = [e for e in GR.library() if e.name != "backlash"]        # 10 candidates
+    lib = GR.library()                                 # the whole library
     t0 = time.monotonic()
     d = G.diagnose(GR.RigGapModel(), data, lib,
                    progress=lambda s: print(f"  {time.monotonic() - t0:6.1f} s: {s}", flush=True))
