@@ -144,9 +144,9 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     # where the gap is (or what the named effect leaves), next to the verdict
     localized = None
     if d.verdict == "unexplained":
-        localized = "; ".join(where.summary()[:2])
+        localized = _localized(where, d.above_floor)
     elif d.verdict == "partly explained" and where_after is not None:
-        localized = "left: " + "; ".join(where_after.summary()[:2])
+        localized = "left: " + _localized(where_after, d.left_above)
     L = [f"# {title}", "", f"**{d.summary()}**", ""]
     if localized:
         L += [f"**localized: {localized}**", ""]
@@ -250,6 +250,15 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
            "train": d.train, "holdout": d.holdout, "messages": d.messages, "blind": blind}
     (out / "diagnosis.json").write_text(json.dumps(doc, indent=1, default=_json) + "\n")
     return out / "report.md", localized
+
+
+def _localized(where: gap_where.WhereReport, above: Sequence[str]) -> str:
+    """Where the gap is, for the outputs above their floor (the headline's),
+    each with its regime, band and tests; the energy ranking when none is."""
+    if not above:
+        return "; ".join(where.summary()[:2])
+    return (f"the gap above the floor is in {', '.join(above)}; "
+            + "; ".join(where.signal_summary(o) for o in above))
 
 
 def _floor_note(floor: G.Floor) -> str:

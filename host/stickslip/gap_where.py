@@ -364,6 +364,11 @@ class WhereReport:
                          f"{ranked[-1].nrmse[j]:.2f}")
         return lines
 
+    def signal_summary(self, signal: str) -> str:
+        """One signal's line of :meth:`summary` (regime, band, tests, drift),
+        whatever its share of the energy."""
+        return f"{signal}: " + "; ".join(self._signal_parts(self.signals.index(signal)))
+
     def _signal_parts(self, i: int) -> list[str]:
         rg, g = self.regimes, self.regimes.concentrated[i]
         if g is None:

@@ -214,7 +214,8 @@ def test_diagnose_cli_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFi
                      "--out", str(out2)]) == 0
     doc2 = json.loads((out2 / "diagnosis.json").read_text())
     assert doc2["verdict"] == "unexplained", doc2["summary"]
-    assert doc2["localized"].startswith("the gap is in force")
+    # the outputs above their floor, as the headline says, with where in them
+    assert doc2["localized"].startswith("the gap above the floor is in force; force: ")
     assert f"**localized: {doc2['localized']}**" in (out2 / "report.md").read_text()
     assert f"localized: {doc2['localized']}" in capsys.readouterr().out
     assert doc["localized"] is None
