@@ -486,19 +486,14 @@ def alignment(model: GapModel, values: dict[str, float], runs: Sequence[GapRun],
         rs = [_trim(shifted(r, s), ALIGN_RANGE - max(s, 0), ALIGN_RANGE - max(-s, 0))
               for r in runs]
         scores[s] = score(model, values, rs)
-    e0 = _excess(floor, scores[0])
-    share = {s: 1.0 - _excess(floor, sc) / e0 if e0 > 0 else 0.0 for s, sc in scores.items()}
+    # Floor.excess of scores over other (trimmed) runs: the floor's mean over all its runs
+    e0 = floor.excess(scores[0])
+    share = {s: 1.0 - floor.excess(sc) / e0 if e0 > 0 else 0.0 for s, sc in scores.items()}
     best = max(share, key=lambda s: (share[s], -abs(s)))
     per = {o: {s: sc.output_gap(o) for s, sc in scores.items()} for o in model.outputs}
     worse = any(per[o][best] - per[o][0] > FLOOR_Z * floor.sd(o) for o in model.outputs)
     shift = best if best != 0 and share[best] >= ALIGN_SHARE and not worse else 0
     return Alignment(shift, best, share[best], per, worse)
-
-
-def _excess(floor: Floor, sc: Score) -> float:
-    """Floor.excess of a score over other runs than the floor's (the floor's
-    mean per output over all its runs)."""
-    return float(np.mean([max(0.0, sc.output_gap(o) - floor.mean(o)) for o in floor.outputs]))
 
 
 def _trim(run: GapRun, head: int, tail: int) -> GapRun:

@@ -260,6 +260,13 @@ def score(results: Sequence[CaseResult]) -> dict[str, Any]:
     }
 
 
+#: The virtual rig's short subset (seed, kind, effect) of the standard set (the
+#: test suite's, `diagnose --blind --short`): four effects the library covers in
+#: the plant's own forms, and one case of each other kind.
+SHORT_CASES = [(2, "effect", "servo"), (3, "effect", "sensor_delay"), (4, "effect", "runout"),
+               (6, "effect", "backlash"), (25, "none", None), (32, "outside", "sensor_delay"),
+               (36, "param", "J_motor"), (38, "shifted", "-1")]
+
 #: The truth generators: our virtual rig (hil/plant) and the independent one
 #: (:mod:`stickslip.gap_truth`, read back through the CSV path).
 GENERATORS = ("virtual rig", "independent")
@@ -326,6 +333,7 @@ def run_all(specs: Sequence[Any], jobs: int | None = None, generator: str = GENE
     return out      # type: ignore[return-value]
 
 
-__all__ = ["EFFECTS", "GENERATORS", "KINDS", "NAMING", "PARAMS", "PERTURB", "Case", "CaseResult",
+__all__ = ["EFFECTS", "GENERATORS", "KINDS", "NAMING", "PARAMS", "PERTURB", "SHORT_CASES", "Case",
+           "CaseResult",
            "describe_score", "make_case", "make_runs", "result_of", "run_all", "run_case",
            "run_truth_case", "score", "standard_cases", "true_rig", "truth_specs"]

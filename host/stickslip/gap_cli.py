@@ -88,7 +88,7 @@ def _blind(args: argparse.Namespace) -> int:
     for gen in gens:
         if gen == B.GENERATORS[0]:
             rounds = 3 if args.cases is None else max(1, (args.cases - 14) // len(B.EFFECTS))
-            specs = B.standard_cases(1, 1, 1, 1, 1) if args.short else B.standard_cases(rounds)
+            specs = B.SHORT_CASES if args.short else B.standard_cases(rounds)
         else:
             specs = B.truth_specs(short=args.short)
         done = [0]

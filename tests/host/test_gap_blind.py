@@ -24,13 +24,6 @@ import pytest
 
 from stickslip import gap_blind as B
 
-#: (seed, kind, effect) of the standard set: four effects the library covers
-#: in the plant's own forms, and one case of each other kind
-VIRTUAL = [(2, "effect", "servo"), (3, "effect", "sensor_delay"), (4, "effect", "runout"),
-           (6, "effect", "backlash"), (25, "none", None), (32, "outside", "sensor_delay"),
-           (36, "param", "J_motor"), (38, "shifted", "-1")]
-
-
 #: the top-1 each subset must reach (the target, or where it stands)
 TOP1 = {B.GENERATORS[0]: 0.9, B.GENERATORS[1]: 0.6}
 
@@ -44,8 +37,8 @@ def _check(s: dict, gen: str) -> None:
 
 @pytest.mark.parametrize("gen", B.GENERATORS)
 def test_blind_subset(gen: str) -> None:
-    assert all(spec in B.standard_cases() for spec in VIRTUAL)
-    specs = VIRTUAL if gen == B.GENERATORS[0] else B.truth_specs(short=True)
+    assert all(spec in B.standard_cases() for spec in B.SHORT_CASES)
+    specs = B.SHORT_CASES if gen == B.GENERATORS[0] else B.truth_specs(short=True)
     res = B.run_all(specs, jobs=2, generator=gen)
     s = B.score(res)
     kinds = {r.kind for r in res}
