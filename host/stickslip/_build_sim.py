@@ -125,22 +125,40 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
     uint32_t k, j, last = m->n - 1u, next_reset = 0;
     double w_mem = fabs((double)m->x[m->n + last]);
     double a_mem = fx->mem_tau > 0.0 ? exp(-dt_sample / fx->mem_tau) : 0.0;
+    /* the angle's harmonics only when a factor uses them (a fit evaluates this
+     * loop thousands of times; the trigonometry is most of its cost), from one
+     * sine and cosine by the multiple-angle identities */
+    int once = fx->pos_amp != 0.0 || fx->pos_add != 0.0;
+    int harm = fx->pos_c2 != 0.0 || fx->pos_s2 != 0.0 || fx->pos_c3 != 0.0 ||
+               fx->pos_s3 != 0.0 || fx->pos_add_c2 != 0.0 || fx->pos_add_s2 != 0.0;
+    double cp = cos(fx->pos_phase), sp = sin(fx->pos_phase);
+    /* exp(-t / drift_tau) kept as a running product */
+    double settle = 1.0;
+    double a_settle = fx->drift_tau > 0.0 ? exp(-dt_sample / fx->drift_tau) : 0.0;
+    double step = fx->drift_tau > 0.0 ? fx->drift_step : 0.0;
     for (k = 0; k < n; k++) {
-        double wl;
+        double wl, c = 0.0, c2 = 0.0, s2 = 0.0, c3 = 0.0, s3 = 0.0;
         while (next_reset < n_reset && reset_k[next_reset] <= k) {
             if (reset_k[next_reset] == k)
                 reset_state(m, reset_x + 4u * next_reset);
             next_reset++;
         }
         wl = (double)m->x[m->n + last];
-        double th = (double)m->x[2u * m->n + 3u] + 6.283185307179586 * (double)m->turns;
-        double c = cos(th - fx->pos_phase);
+        if (once || harm) {
+            double th = (double)m->x[2u * m->n + 3u];  /* within a turn: the same sines */
+            double c1 = cos(th), s1 = sin(th);
+            c = c1 * cp + s1 * sp;                     /* cos(th - pos_phase) */
+            c2 = 2.0 * c1 * c1 - 1.0;
+            s2 = 2.0 * s1 * c1;
+            c3 = c1 * (4.0 * c1 * c1 - 3.0);
+            s3 = s1 * (3.0 - 4.0 * s1 * s1);
+        }
         double t = (double)k * dt_sample;
         double f = 1.0 + fx->pos_amp * c + fx->drift_rate * t
-                   + fx->pos_c2 * cos(2.0 * th) + fx->pos_s2 * sin(2.0 * th)
-                   + fx->pos_c3 * cos(3.0 * th) + fx->pos_s3 * sin(3.0 * th);
+                   + fx->pos_c2 * c2 + fx->pos_s2 * s2 + fx->pos_c3 * c3 + fx->pos_s3 * s3
+                   + step * settle;
         double nk;
-        if (fx->drift_tau > 0.0) f += fx->drift_step * exp(-t / fx->drift_tau);
+        settle *= a_settle;
         if (wl > 0.0) f += fx->dir_asym;
         else if (wl < 0.0) f -= fx->dir_asym;
         w_mem = a_mem * w_mem + (1.0 - a_mem) * fabs(wl);
@@ -148,8 +166,8 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
             double now = (double)ss_fric_curve(&m->fric, (ss_real)fabs(wl));
             if (now > 0.0) f *= (double)ss_fric_curve(&m->fric, (ss_real)w_mem) / now;
         }
-        nk = (normal[k] + (normal[k] > 0.0 ? fx->pos_add * c + fx->pos_add_c2 * cos(2.0 * th)
-                                             + fx->pos_add_s2 * sin(2.0 * th) : 0.0))
+        nk = (normal[k] + (normal[k] > 0.0 ? fx->pos_add * c + fx->pos_add_c2 * c2
+                                             + fx->pos_add_s2 * s2 : 0.0))
              * (f > 0.0 ? f : 0.0);
         /* a factor may push a valid force past the model's range: the physical
          * limit; a force out of range as given is refused below, not clamped */

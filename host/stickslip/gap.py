@@ -39,7 +39,8 @@ its sensor model). Then, in this order, a verdict (:data:`VERDICTS`):
 Each candidate is fitted with its own parameters and a bounded re-fit of the
 base's (:func:`refit_bounds`, so a flexible term cannot swallow the physics);
 the best single one is tried in a pair with each of the next two when it
-leaves a gap above the floor.
+leaves a gap above the floor (forward selection: the second fitted on what the
+first, as fitted, leaves).
 """
 
 from __future__ import annotations
@@ -130,6 +131,15 @@ class GapRun:
 
 
 class GapModel(Protocol):
+    """A model the diagnosis can fit. Optional, where a model has them:
+    ``predict(values, run)`` (the outputs fits minimise and runs are scored on,
+    e.g. restarted from measured states: stickslip.gap_shooting),
+    ``synthesize(values, run, rng)`` (a recording it would make: the noise
+    floor), ``violations(values)`` (physical order broken: model inadequate),
+    ``artefacts(run)`` (sensor artefacts: masked from the fit, reported),
+    ``regime_signal`` (the measured output that defines stick and slip in the
+    report; None: none)."""
+
     name: str
     outputs: Sequence[str]
 
@@ -560,6 +570,7 @@ class Diagnosis:
     above_floor: list[str] = field(default_factory=list)  # outputs the base leaves above it
     left_above: list[str] = field(default_factory=list)   # ... and the named effect(s) leave
     unidentified: list[str] = field(default_factory=list)  # base parameters the data cannot move
+    artefacts: list[str] = field(default_factory=list)  # sensor artefacts masked from the fit
 
     @property
     def noise_floor(self) -> float:
@@ -687,8 +698,8 @@ def _with_effect(effect: Effect, base: GapModel, base_fit: Fit, train: Sequence[
                  holdout: Sequence[GapRun], base_score: Score) -> tuple[CandidateResult, Score]:
     ext = effect.extend(base)
     eff_names = [p.name for p in effect.params()]
-    # from the base fit (a pair: from its two singles' fits, the base's parameters
-    # held where the better single left them)
+    # from the base fit (a pair: from its two singles' fits, the base's and the
+    # first's parameters held where the first left them)
     f = fit(ext, train, bounds=refit_bounds(base, base_fit.values),
             start={**base_fit.values, **getattr(effect, "start", {})},
             fixed=getattr(effect, "fixed", None))
@@ -816,6 +827,28 @@ def unidentified(model: GapModel, base_fit: Fit, runs: Sequence[GapRun]) -> list
     return out
 
 
+def mask_artefacts(model: GapModel, runs: Sequence[GapRun]) -> tuple[list[GapRun], list[str]]:
+    """The runs with the samples of their sensor artefacts NaN (fits and scores
+    skip them), as the model's optional ``artefacts(run)`` finds them (objects
+    with ``signal``, ``start``, ``end``, ``description``); and one line per
+    artefact, "run: description"."""
+    find = getattr(model, "artefacts", None)
+    if find is None:
+        return list(runs), []
+    out, lines = [], []
+    for r in runs:
+        found = find(r)
+        if not found:
+            out.append(r)
+            continue
+        outputs = {k: np.array(v, dtype=np.float64) for k, v in r.outputs.items()}
+        for a in found:
+            outputs[a.signal][a.start:a.end] = np.nan
+            lines.append(f"{r.name}: {a.description}")
+        out.append(dataclasses.replace(r, outputs=outputs))
+    return out, lines
+
+
 def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect], *,
              holdout: Sequence[str] | None = None, try_pairs: bool = True, seed: int = 0,
              jobs: int | None = None,
@@ -823,6 +856,7 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
              | None = None, progress: Callable[[str], None] | None = None) -> Diagnosis:
     """Run the whole diagnosis (see the module docstring). ``jobs``: processes
     fitting candidates (default: all cores; 1 inside another pool)."""
+    runs, artefacts = mask_artefacts(base, runs)
     if holdout is None:
         train, hold = split(runs)
     else:
@@ -839,6 +873,10 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     floor = calibrated_floor(base, base_fit.values, hold, seed=seed)
     names = [r.name for r in hold]
     msgs = []
+    if artefacts:
+        more = f"; and {len(artefacts) - 5} more" if len(artefacts) > 5 else ""
+        msgs.append(f"sensor artefacts masked from the fit ({len(artefacts)}): "
+                    + "; ".join(artefacts[:5]) + more)
     if len(hold) < 2:
         msgs.append(f"one held-out run ({names[0]}): the bootstrap over held-out runs has "
                     "nothing to resample, so each interval is a point; hold out more runs")
@@ -846,7 +884,7 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     common = dict(base=base_fit, base_gap_train=score(base, base_fit.values, train).gap(),
                   base_gap_holdout=g_base, floor=floor, train=[r.name for r in train],
                   holdout=names, base_score=base_score, above_floor=above,
-                  unidentified=unidentified(base, base_fit, train))
+                  unidentified=unidentified(base, base_fit, train), artefacts=artefacts)
     if common["unidentified"]:
         msgs.append("not identified by the training runs (reported, not fitted): "
                     + ", ".join(common["unidentified"]))
@@ -888,9 +926,10 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     sig = [i for i, c in enumerate(results) if c.significant and i not in refit]
     if try_pairs and sig and floor.above(scores[sig[0]]) and len(results) >= 2:
         # the best single candidate leaves a significant gap: it with each of the
-        # next two
+        # next two, added to it as it was fitted (forward selection: the base's
+        # parameters and the best one's held, the second's fitted on what is left)
         top = [i for i in range(len(results)) if i not in refit][:3]
-        held = {p.name for p in base.params()}
+        held = {p.name for p in base.params()} | {p.name for p in effects[top[0]].params()}
         combos: list[Effect] = []
         for b in top[1:]:
             start = _start(results[top[0]], results[b])

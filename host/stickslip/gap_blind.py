@@ -78,24 +78,22 @@ def true_rig(g: np.random.Generator, perturb: float = PERTURB) -> RigParams:
                                    for n in GR.BASE_FIT})
 
 
-def make_runs(effects_ini: str, seed: int, *, rig: RigParams | None = None, n_runs: int = 5,
-              segments: int = 3, segment_s: float = 2.0
+def make_runs(effects_ini: str, seed: int, *, rig: RigParams | None = None, n_runs: int = 5
               ) -> tuple[list[G.GapRun], list[list[tuple]]]:
     """Virtual-rig runs of the true ``rig`` (default: the nominal) at random
-    set-points (``segments`` per run: duty 0.25..0.8 at 1..12 N, alternating
-    with duty 0.25..0.4 at 8..14 N), each with its own sensor-noise seed."""
+    set-points (the plan of the independent generator, gap_truth.setpoints:
+    stick-slip segments among others, ending with a coast-down), each with its
+    own sensor-noise seed."""
+    from .gap_truth import setpoints
+
     g = np.random.default_rng(seed)
     runs, plans = [], []
     for i in range(n_runs):
         vr = VirtualRig(rig, effects=NOISE.format(seed=seed * 100 + i + 1) + effects_ini)
-        # every other segment in the stick-slip region (low duty, high force), where
-        # friction shapes the motion; the others anywhere
-        plan = [(segment_s, float(g.uniform(0.25, 0.4)), float(g.uniform(8.0, 14.0))) if j % 2
-                else (segment_s, float(g.uniform(0.25, 0.8)), float(g.uniform(1.0, 12.0)))
-                for j in range(segments)]
-        n = int(segment_s * RATE)
-        duty = np.concatenate([np.full(n, u) for _, u, _ in plan])
-        servo = np.concatenate([np.full(n, vr.servo_us_for(f)) for _, _, f in plan])
+        plan = setpoints(g)
+        duty = np.concatenate([np.full(int(round(s * RATE)), u) for s, u, _ in plan])
+        servo = np.concatenate([np.full(int(round(s * RATE)), vr.servo_us_for(f))
+                                for s, _, f in plan])
         run = vr.run(duty, servo, RATE)
         runs.append(GR.run_from_virtual(f"run{i}", run, vr.force_for(servo)))
         plans.append(plan)
@@ -272,11 +270,21 @@ SHORT_CASES = [(2, "effect", "servo"), (3, "effect", "sensor_delay"), (4, "effec
 GENERATORS = ("virtual rig", "independent")
 
 
-def truth_specs(short: bool = False) -> list[Any]:
-    """The independent generator's cases (gap_truth.cases)."""
+#: Seeds of another draw of the independent generator's cases are the standard
+#: ones plus this per draw.
+DRAW_SEED_STEP = 1000
+
+
+def truth_specs(short: bool = False, draw: int = 0) -> list[Any]:
+    """The independent generator's cases (gap_truth.cases); ``draw`` > 0:
+    the same forms and levels from other seeds (other magnitudes, set-points,
+    true rigs and noise: cases the library was not tuned on)."""
+    import dataclasses
+
     from . import gap_truth
 
-    return gap_truth.cases(short)
+    return [dataclasses.replace(c, seed=c.seed + DRAW_SEED_STEP * draw)
+            for c in gap_truth.cases(short)]
 
 
 def run_truth_case(spec: Any) -> CaseResult:

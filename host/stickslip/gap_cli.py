@@ -72,6 +72,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "generator (stickslip.gap_truth, read as CSV), or both (default)")
     p.add_argument("--short", action="store_true",
                    help="--blind: a subset of each generator's cases (the test suite's)")
+    p.add_argument("--draw", type=int, default=0, metavar="K",
+                   help="--blind, independent generator: its cases drawn from other seeds "
+                        "(0..1000; default 0, the standard draw)")
     p.add_argument("--jobs", type=int, default=None, help="--blind: processes (default all)")
     p.add_argument("--validation", type=Path, default=None,
                    help="a blind-validation score (validation.json) to quote in the report")
@@ -90,7 +93,7 @@ def _blind(args: argparse.Namespace) -> int:
             rounds = 3 if args.cases is None else max(1, (args.cases - 14) // len(B.EFFECTS))
             specs = B.SHORT_CASES if args.short else B.standard_cases(rounds)
         else:
-            specs = B.truth_specs(short=args.short)
+            specs = B.truth_specs(short=args.short, draw=args.draw)
         done = [0]
 
         def tick(r: B.CaseResult, n: int = len(specs), gen: str = gen) -> None:
@@ -178,6 +181,9 @@ def command(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     if args.export_csv is not None:
         return _export(args)
+    if not 0 <= args.draw <= 1000:
+        _err(f"--draw {args.draw}: allowed 0..1000")
+        return EXIT_USAGE
     if args.blind:
         if args.recordings:
             _err("--blind takes no recordings")

@@ -4,7 +4,7 @@ matplotlib Agg, the style of :mod:`stickslip.analysis_plots`)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable, Sequence, TypeVar
+from typing import Any, Callable, Sequence, TypeVar
 
 import numpy as np
 
@@ -27,12 +27,35 @@ def _strongest(items: Sequence[T], n_in: int, score: Callable[[T], float]) -> li
     return out
 
 
+def _regime_panel(fig: Any, ax: Any, report: WhereReport) -> None:
+    """Residual share by signal x regime, the numbers in the cells; after a
+    line, the directions and the stall (not exclusive with the regimes)."""
+    parts = [g for g in (report.regimes, report.directions, report.stall) if g is not None]
+    cells = 100 * np.hstack([g.cell_share for g in parts])
+    names = [n for g in parts for n in g.regimes]
+    times = [t for g in parts for t in g.time_share]
+    im = ax.imshow(cells, cmap="Reds", vmin=0, aspect="auto")
+    for (i, k), v in np.ndenumerate(cells):
+        ax.text(k, i, f"{v:.0f} %", ha="center", va="center", fontsize=9,
+                color="white" if v > 0.6 * max(cells.max(), 1e-9) else "black")
+    if len(parts) > 1:
+        ax.axvline(len(report.regimes.regimes) - 0.5, color="k", lw=2)
+    ax.set_xticks(range(len(names)),
+                  [f"{g}\n{100 * ts:.0f} %" for g, ts in zip(names, times)], fontsize=8)
+    ax.set_xlabel("below each: its share of the time", fontsize=8)
+    ax.set_yticks(range(len(report.signals)),
+                  [f"{g.signal}\nfit {g.fit_percent:.0f} %" for g in report.gaps], fontsize=8)
+    fig.colorbar(im, ax=ax, label="share of the normalized residual energy [%]")
+    ax.set_title("residual by signal x regime (measured regimes) | direction, stall",
+                 fontsize=10)
+
+
 def gap_map(report: WhereReport, path: Path, *, title: str = "sim-to-real gap map") -> Path:
-    """Six panels: residual share by signal x regime (numbers in the cells),
-    band energy per signal, window RMS over time per run of the main signal,
-    residual autocorrelation with its 95 % band, and per signal the
-    cross-correlation and the coherence with its strongest input, with their
-    bands."""
+    """Six panels: residual share by signal x regime and direction / stall
+    (numbers in the cells), band energy per signal, window RMS over time per
+    run of the main signal, residual autocorrelation with its 95 % band, and
+    per signal the cross-correlation and the coherence with its strongest
+    input, with their bands."""
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(16, 9))
     rg, bg = report.regimes, report.bands
@@ -41,17 +64,12 @@ def gap_map(report: WhereReport, path: Path, *, title: str = "sim-to-real gap ma
     n_in = len(report.inputs)
 
     ax = axes[0, 0]
-    im = ax.imshow(100 * rg.cell_share, cmap="Reds", vmin=0, aspect="auto")
-    for (i, k), v in np.ndenumerate(100 * rg.cell_share):
-        ax.text(k, i, f"{v:.0f} %", ha="center", va="center", fontsize=9,
-                color="white" if v > 0.6 * max(100 * rg.cell_share.max(), 1e-9) else "black")
-    ax.set_xticks(range(len(rg.regimes)),
-                  [f"{g}\n{100 * ts:.0f} % of time" for g, ts in zip(rg.regimes, rg.time_share)],
-                  fontsize=8)
-    ax.set_yticks(range(len(sig)),
-                  [f"{g.signal}\nfit {g.fit_percent:.0f} %" for g in report.gaps], fontsize=8)
-    fig.colorbar(im, ax=ax, label="share of the normalized residual energy [%]")
-    ax.set_title("residual by signal x regime (measured regimes)", fontsize=10)
+    if rg.regimes:
+        _regime_panel(fig, ax, report)
+    else:   # a model without a regime signal
+        ax.text(0.5, 0.5, "no regimes: the model has no regime signal", ha="center",
+                va="center", transform=ax.transAxes)
+        ax.set_axis_off()
 
     ax = axes[0, 1]
     labels = [f"{lo:g}-{hi:g}" for lo, hi in bg.bands_hz] + ["rest"]
@@ -112,13 +130,16 @@ def gap_map(report: WhereReport, path: Path, *, title: str = "sim-to-real gap ma
     f_max = float(bg.bands_hz[-1, 1])
     for k, c in enumerate(_strongest(report.coherence, n_in, lambda c: c.peak / c.threshold)):
         sel = (c.f_hz > 0) & (c.f_hz <= f_max)
+        kept = sel & np.isfinite(c.coherence)
         ax.semilogx(c.f_hz[sel], c.coherence[sel], lw=1, color=f"C{k}",
-                    label=f"{c.signal} x {c.input}: peak {c.peak:.2f} at {c.peak_hz:.3g} Hz")
-        ax.axhline(c.threshold, color=f"C{k}", ls="--", lw=0.8)
+                    label=f"{c.signal} x {c.input}: peak {c.peak:.2f} at {c.peak_hz:.3g} Hz "
+                          f"(~{np.median(c.averages[kept]):.0f} averages)")
+        ax.semilogx(c.f_hz[sel], c.thresholds[sel], color=f"C{k}", ls="--", lw=0.8)
     ax.set_ylim(0, 1)
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("coherence input -> residual")
-    ax.set_title("coherence, per signal its strongest input (dashed: significance)", fontsize=10)
+    ax.set_title("coherence, per signal its strongest input (dashed: significance;\n"
+                 "gaps: no input power or too few averages)", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     fig.suptitle(title, fontsize=12)

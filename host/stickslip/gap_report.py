@@ -2,7 +2,11 @@
 runs), which (the ranking with its evidence), how much (the gap before and
 after, per output and for the stick-slip metrics, on held-out runs), the
 residual tests before and after, and the blind-validation score when given.
-Markdown with PNG figures, plus diagnosis.json."""
+Markdown with PNG figures, plus diagnosis.json.
+
+Any model following :mod:`stickslip.gap`'s protocols: the regimes (stick,
+slip, ...) and the stick-slip metrics are of the model's ``regime_signal``
+(:func:`regime_signal`), and left out for a model without one."""
 
 from __future__ import annotations
 
@@ -16,12 +20,23 @@ import numpy as np
 from . import gap as G
 from . import gap_plots, gap_where, metrics
 
+#: The rig's bit speed: the regime signal of a model that names none.
+RIG_BIT_SPEED = "w_rotor1"
 
-def _where_runs(model: G.GapModel, values: dict[str, float], runs: Sequence[G.GapRun]
-                ) -> list[gap_where.Comparison]:
+
+def regime_signal(model: G.GapModel) -> str | None:
+    """The measured output that defines stick and slip: the model's optional
+    ``regime_signal`` attribute (None: no regimes, no stick-slip metrics); by
+    default the rig's bit speed when the model has it among its outputs."""
+    default = RIG_BIT_SPEED if RIG_BIT_SPEED in model.outputs else None
+    return getattr(model, "regime_signal", default)
+
+
+def _where_runs(model: G.GapModel, values: dict[str, float], runs: Sequence[G.GapRun],
+                bit: str | None) -> list[gap_where.Comparison]:
     sim = G.compared_outputs(model)
     return [gap_where.Comparison(r.name, r.rate_hz, r.outputs, sim(values, r), r.inputs,
-                                 r.setpoint) for r in runs]
+                                 r.setpoint, regime_signal=bit) for r in runs]
 
 
 def _stick_metrics(w: np.ndarray, rate_hz: float) -> dict[str, float]:
@@ -37,13 +52,14 @@ def free_runs(model: G.GapModel, values: dict[str, float], runs: Sequence[G.GapR
 
 
 def metric_errors(free: dict[str, dict[str, np.ndarray]], runs: Sequence[G.GapRun],
-                  bit: str = "w_rotor1") -> dict[str, float]:
+                  bit: str | None) -> dict[str, float]:
     """Mean absolute error of the bit's stick-slip metrics (severity, stick
     fraction) of the free runs ``free`` (free_runs) against the measured, over
-    ``runs``; empty when the runs have no ``bit`` output."""
+    ``runs``; empty without a ``bit`` (regime_signal) or when the runs do not
+    measure it."""
     errs: dict[str, list[float]] = {}
     for r in runs:
-        if bit not in r.outputs:
+        if bit is None or bit not in r.outputs:
             continue
         meas = _stick_metrics(r.outputs[bit], r.rate_hz)
         sim = _stick_metrics(free[r.name][bit], r.rate_hz)
@@ -56,10 +72,11 @@ def how_much(model: G.GapModel, base_values: dict[str, float], best: G.GapModel 
              best_values: dict[str, float] | None, runs: Sequence[G.GapRun],
              free_base: dict[str, dict[str, np.ndarray]],
              free_best: dict[str, dict[str, np.ndarray]] | None,
-             bit: str = "w_rotor1") -> dict[str, Any]:
+             bit: str | None) -> dict[str, Any]:
     """Per held-out run and output: NRMSE before and after (of the outputs the
-    gap compares, G.compared_outputs); the stick-slip metrics of the bit speed
-    in the free runs given (free_runs): measured, base, best."""
+    gap compares, G.compared_outputs); with a ``bit`` (regime_signal), the
+    stick-slip metrics of its speed in the free runs given (free_runs):
+    measured, base, best."""
     out: dict[str, Any] = {}
     for r in runs:
         sb = G.compared_outputs(model)(base_values, r)
@@ -73,7 +90,7 @@ def how_much(model: G.GapModel, base_values: dict[str, float], best: G.GapModel 
             if sa is not None:
                 ok2 = ok & np.isfinite(sa[o])
                 row[o]["after"] = float(np.sqrt(np.mean((y[ok2] - sa[o][ok2]) ** 2)) / den)
-        if bit in r.outputs:
+        if bit is not None and bit in r.outputs:
             m = {"measured": _stick_metrics(r.outputs[bit], r.rate_hz),
                  "base": _stick_metrics(free_base[r.name][bit], r.rate_hz)}
             if free_best is not None:
@@ -112,7 +129,8 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     path and, for an unexplained gap, where it is localized."""
     out.mkdir(parents=True, exist_ok=True)
     hold = [r for r in runs if r.name in set(d.holdout)]
-    where = gap_where.localize(_where_runs(base, d.base.values, hold))
+    bit = regime_signal(base)
+    where = gap_where.localize(_where_runs(base, d.base.values, hold, bit))
     gap_plots.gap_map(where, out / "gap_map.png", title="gap map: base model, held-out runs")
     by = {c.name: c for c in candidates}
 
@@ -133,13 +151,14 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     if chosen is not None:
         best_model, best_values = extended(chosen.name), chosen.fit.values
         free_best = free[chosen.name]
-        where_after = gap_where.localize(_where_runs(best_model, best_values, hold))
+        where_after = gap_where.localize(_where_runs(best_model, best_values, hold, bit))
         gap_plots.gap_map(where_after, out / "gap_map_after.png",
                           title=f"gap map with {chosen.name}, held-out runs")
     _overlay(base, best_model, hold[0], free["base"][hold[0].name],
              None if free_best is None else free_best[hold[0].name], out / "overlay.png")
-    hm = how_much(base, d.base.values, best_model, best_values, hold, free["base"], free_best)
-    errors = {name: metric_errors(f, hold) for name, f in free.items()}
+    hm = how_much(base, d.base.values, best_model, best_values, hold, free["base"], free_best,
+                  bit)
+    errors = {name: metric_errors(f, hold, bit) for name, f in free.items()}
 
     # where the gap is (or what the named effect leaves), next to the verdict
     localized = None
@@ -170,25 +189,30 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
           "of the base's), then scored on the held-out runs; share = the part of the base's "
           "gap above the floor it removes (per output, averaged), shrink = 1 - held-out gap / "
           "base held-out gap, each with a bootstrap 95 % interval over held-out runs; dBIC on the "
-          "training runs (negative favours the candidate); the errors of the bit's stick-slip "
-          "severity and stick fraction in free runs against the measured, mean over held-out "
-          "runs.", "",
+          "training runs (negative favours the candidate)"
+          + (f"; the errors of the stick-slip severity and stick fraction of {bit} in free runs "
+             "against the measured, mean over held-out runs." if bit else "."), "",
           "| rank | effect | share above floor | 95 % CI | shrink | 95 % CI | dBIC | P(best) | "
-          "significant | severity error | stick-fraction error | fitted |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "significant | " + ("severity error | stick-fraction error | " if bit else "")
+          + "fitted |",
+          "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if bit else "") + "---|"]
 
     def errs(name: str) -> str:
+        """The stick-slip metric errors' cells (none without a regime signal)."""
+        if not bit:
+            return ""
         e = errors[name]
-        return (f"{e.get('severity', math.nan):.3f} | {e.get('stick_fraction', math.nan):.3f}")
+        return (f"{e.get('severity', math.nan):.3f} | "
+                f"{e.get('stick_fraction', math.nan):.3f} | ")
 
-    L.append(f"| - | base model | | | | | | | | {errs('base')} | |")
+    L.append(f"| - | base model | | | | | | | | {errs('base')}|")
     for i, c in enumerate(ranked, 1):
         vals = ", ".join(f"{k.split('.')[-1]} {v:.3g}" for k, v in c.effect_values.items())
         L.append(f"| {i} | {c.name} | {100 * c.share:.0f} % | {100 * c.share_ci[0]:.0f} .. "
                  f"{100 * c.share_ci[1]:.0f} % | {100 * c.shrink:.1f} % | "
                  f"{100 * c.shrink_ci[0]:.1f} .. "
                  f"{100 * c.shrink_ci[1]:.1f} % | {c.delta_bic:.0f} | {c.p_best:.2f} | "
-                 f"{'yes' if c.significant else 'no'} | {errs(c.name)} | {vals} |")
+                 f"{'yes' if c.significant else 'no'} | {errs(c.name)}{vals} |")
     ev = [c for c in d.candidates if c.evidence]
     if ev:
         L += ["", "Signatures in the base model's held-out residual:", ""]
@@ -211,17 +235,8 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
         for o, v in per_output.items():
             L.append(f"| {o} | {v['before']:.4f} | {v['after']:.4f} | {100 * v['shrink']:.1f} % "
                      f"| {100 * v['shrink_ci'][0]:.1f} .. {100 * v['shrink_ci'][1]:.1f} % |")
-    L += ["", "Stick-slip of the bit speed, measured and in free runs of the models:", "",
-          "| held-out run | bit severity: measured | base | best | stick fraction: measured | base | best |",
-          "|---|---|---|---|---|---|---|"]
-    for run, row in hm.items():
-        s = row.get("stick_slip")
-        if not s:
-            continue
-        b = s.get("best", {})
-        L.append(f"| {run} | {s['measured']['severity']:.3f} | {s['base']['severity']:.3f} | "
-                 f"{b.get('severity', math.nan):.3f} | {s['measured']['stick_fraction']:.3f} | "
-                 f"{s['base']['stick_fraction']:.3f} | {b.get('stick_fraction', math.nan):.3f} |")
+    if bit:
+        L += _stick_slip_lines(hm, bit)
     L += ["", "Residual whiteness (Ljung-Box on the held-out residuals):", ""]
     for name, rep in (("before", where), ("after", where_after)):
         if rep is None:
@@ -237,7 +252,7 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
         L += [f"- {line}" for line in blind]
     (out / "report.md").write_text("\n".join(L) + "\n")
     doc = {"verdict": d.verdict, "explanation": d.explanation, "summary": d.summary(),
-           "localized": localized, "problems": d.problems,
+           "localized": localized, "problems": d.problems, "regime_signal": bit,
            "base_gap_holdout": d.base_gap_holdout, "noise_floor": d.noise_floor,
            "floor": {"method": d.floor.method, "per_output": d.floors(),
                      "above": d.above_floor, "left_above": d.left_above},
@@ -250,6 +265,22 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
            "train": d.train, "holdout": d.holdout, "messages": d.messages, "blind": blind}
     (out / "diagnosis.json").write_text(json.dumps(doc, indent=1, default=_json) + "\n")
     return out / "report.md", localized
+
+
+def _stick_slip_lines(hm: dict[str, Any], bit: str) -> list[str]:
+    """The report's table of the stick-slip metrics of ``bit`` (how_much's)."""
+    L = ["", f"Stick-slip of {bit}, measured and in free runs of the models:", "",
+         "| held-out run | severity: measured | base | best | stick fraction: measured | base "
+         "| best |", "|---|---|---|---|---|---|---|"]
+    for run, row in hm.items():
+        s = row.get("stick_slip")
+        if not s:
+            continue
+        b = s.get("best", {})
+        L.append(f"| {run} | {s['measured']['severity']:.3f} | {s['base']['severity']:.3f} | "
+                 f"{b.get('severity', math.nan):.3f} | {s['measured']['stick_fraction']:.3f} | "
+                 f"{s['base']['stick_fraction']:.3f} | {b.get('stick_fraction', math.nan):.3f} |")
+    return L
 
 
 def _localized(where: gap_where.WhereReport, above: Sequence[str]) -> str:
@@ -286,4 +317,4 @@ def _json(o: Any) -> Any:
     return str(o)
 
 
-__all__ = ["free_runs", "how_much", "metric_errors", "write"]
+__all__ = ["RIG_BIT_SPEED", "free_runs", "how_much", "metric_errors", "regime_signal", "write"]

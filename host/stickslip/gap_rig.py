@@ -5,12 +5,15 @@ with the stick switch) driven by the applied duty and the commanded pad
 force; outputs as the rig measures them: motor and rotor-1 speeds over a short
 window of the encoder angles, and the force sensor's reading.
 
-Candidates are written here, on the host, as simple forms a modeller would
-try first; they are deliberately not the virtual rig's effect models
-(hil/plant/effects.c), so the blind validation is not circular: e.g. the
-plant's LuGre bristles against a friction-memory lag of the sliding curve
-here, its heated pad against a linear drift in time, its servo with slew
-limit and linkage against a first-order lag with a gain.
+Candidates are written here, on the host, each a physical family a modeller
+would try (docs/diagnosis.md, "Candidate library"); they are deliberately not
+the virtual rig's effect models (hil/plant/effects.c) nor the independent
+generator's (stickslip.gap_truth), so the blind validation is not circular:
+e.g. the plant's LuGre bristles against an elasto-plastic contact and a
+friction-memory lag of the sliding curve here, its heated pad against a trend,
+a settling start and a pad state driven by the measured slip, its servo with
+slew limit and linkage against a slew limit, a second-order response, a dead
+time and a gain.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import estimate as E
+from . import gap_artefacts
 from .gap import GapRun, Param, SimulationRefused
 from .sim import Model, ParameterError, RigParams, SimSettings
 
@@ -65,12 +69,20 @@ def _second_order(x: np.ndarray, tau_s: float, zeta: float, rate_hz: float, star
     at ``start``."""
     if tau_s <= 0:
         return x
-    from scipy.signal import cont2discrete, lfilter
+    from scipy.linalg import expm
+    from scipy.signal import lfilter
 
+    # the zero-order-hold discretisation from the augmented state (position,
+    # rate, held input), and its transfer function from position: a fit calls
+    # this at every evaluation (scipy's cont2discrete takes 30 times longer)
     wn = 1.0 / tau_s
-    num, den, _ = cont2discrete(([wn * wn], [1.0, 2.0 * zeta * wn, wn * wn]), 1.0 / rate_hz,
-                                method="zoh")
-    return lfilter(np.ravel(num), den, x - start) + start
+    aug = np.array([[0.0, 1.0, 0.0], [-wn * wn, -2.0 * zeta * wn, wn * wn], [0.0, 0.0, 0.0]])
+    e = expm(aug / rate_hz)
+    (a11, a12), (a21, a22) = e[:2, :2]
+    b1, b2 = e[:2, 2]
+    num = [b1, a12 * b2 - a22 * b1]     # row k: the state at the end of sample k
+    den = [1.0, -(a11 + a22), a11 * a22 - a12 * a21]
+    return lfilter(num, den, x - start) + start
 
 
 def _slew(x: np.ndarray, max_per_sample: float, start: float) -> np.ndarray:
@@ -89,6 +101,16 @@ def _slew(x: np.ndarray, max_per_sample: float, start: float) -> np.ndarray:
         out[i0:i1] = y + math.copysign(1.0, v - y) * ramp
         y = float(out[i1 - 1])
     return out
+
+
+#: Width of the corner of a soft ceiling (duty): narrow enough that the ceiling
+#: changes nothing far below it, wide enough to give a fit a gradient there.
+CEILING_KNEE = 0.05
+
+
+def _soft_ceiling(x: np.ndarray, top: float) -> np.ndarray:
+    """min(x, top) with its corner rounded over about CEILING_KNEE (x >= 0)."""
+    return top - CEILING_KNEE * np.logaddexp(0.0, (top - x) / CEILING_KNEE)
 
 
 def actuator(cmd: np.ndarray, rate_hz: float, fx: dict[str, float], start: float
@@ -121,6 +143,27 @@ def _lag(x: np.ndarray, tau_s: float, rate_hz: float, start: float | None = None
 
     y, _ = lfilter([1 - a], [1, -a], x, zi=[a * (x[0] if start is None else start)])
     return y
+
+
+#: The pad state's drive at a typical slip (friction_drift's thermal or wear
+#: state): 1 at this rotor-1 speed and pad force.
+PAD_W_REF = 5.0     # rad/s
+PAD_N_REF = 10.0    # N
+
+
+def pad_factor(run: GapRun, fx: dict[str, float]) -> np.ndarray:
+    """Friction factor 1 + pad_gain y of a pad whose state y follows what slides
+    through the contact, y' = (D - y) / pad_tau from pad_start, with the drive
+    D = |w_rotor1| / PAD_W_REF (N / PAD_N_REF)^pad_load of the measured speed
+    and force: the sliding distance at pad_load 0 (wear, bedding-in), the
+    dissipated power at 1 (a pad heating and cooling). A slow state, so the
+    measured slip drives it as well as the model's would, restarts or not."""
+    w = np.abs(np.nan_to_num(run.outputs["w_rotor1"]))
+    normal = run.outputs.get("force", run.inputs["force_cmd"])
+    n = np.maximum(np.nan_to_num(normal), 0.0)
+    drive = w / PAD_W_REF * (n / PAD_N_REF) ** fx.get("pad_load", 1.0)
+    y = _lag(drive, fx.get("pad_tau", 20.0), run.rate_hz, fx.get("pad_start", 0.0))
+    return np.maximum(1.0 + fx["pad_gain"] * y, 0.05)
 
 
 @dataclass
@@ -157,6 +200,11 @@ class RigGapModel:
         has no encoder angles."""
         return self._outputs(values, run,
                              measured_states(run, round(self.shoot_s * run.rate_hz)))
+
+    def artefacts(self, run: GapRun) -> list[gap_artefacts.Artefact]:
+        """The sensor artefacts of a run (one-sided spikes, a reading that
+        oscillates at rest): gap.diagnose masks them from the fit."""
+        return gap_artefacts.artefacts(run.outputs, run.inputs, run.rate_hz)
 
     def violations(self, values: dict[str, float]) -> list[str]:
         """Physical order the fitted values break: kinetic friction above static."""
@@ -233,6 +281,8 @@ class RigGapModel:
         if "deadband" in fx or "v_loss" in fx:
             mag = np.maximum(np.abs(duty) - fx.get("deadband", 0.0), 0.0)
             mag = mag * (1.0 - fx.get("v_loss", 0.0))
+            if "duty_max" in fx:
+                mag = _soft_ceiling(mag, fx["duty_max"])
             duty = np.sign(duty) * mag
         force = run.inputs["force_cmd"]
         # the brake and its sensor start where the run does (a recording starts
@@ -242,12 +292,15 @@ class RigGapModel:
                  else float(force[0]))
         if any(k.startswith("act_") for k in fx):
             force = actuator(force, rate, fx, start)
+        normal = np.clip(force, 0.0, p.normal_max)
+        if "pad_gain" in fx:     # scales the friction, not the force the sensor reads
+            normal = np.minimum(normal * pad_factor(run, fx), p.normal_max)
         every = max(1, math.ceil(1.0 / (rate * self.h_max) - 1e-9))
         try:
             m = Model(p, SimSettings(h=1.0 / (rate * every)), precision="double")
             if "play" in fx:
                 m.set_play(fx["play"])
-            out = m.run_modified(duty, np.clip(force, 0.0, p.normal_max), every, 1.0 / rate,
+            out = m.run_modified(duty, normal, every, 1.0 / rate,
                                  pos_amp=fx.get("pos_amp", 0.0),
                                  pos_phase=fx.get("pos_phase", 0.0),
                                  pos_add=fx.get("pos_add", 0.0),
@@ -272,8 +325,12 @@ class RigGapModel:
                       + fx.get("pos_add_c2", 0.0) * np.cos(2 * th)
                       + fx.get("pos_add_s2", 0.0) * np.sin(2 * th))
             force = np.where(force > 0, force + ripple, 0.0)
-        meas_force = _delay(_lag(force, fx.get("sens_tau", 0.0), rate, start),
-                            fx.get("sens_delay", 0.0) * rate, start)
+        sensed = (_second_order(force, fx.get("sens_tau", 0.0), fx["sens_zeta"], rate, start)
+                  if "sens_zeta" in fx else _lag(force, fx.get("sens_tau", 0.0), rate, start))
+        meas_force = _delay(sensed, fx.get("sens_delay", 0.0) * rate, start)
+        # a released pad's reading is logged as 0 (the loaders' and recordings'
+        # rule), whatever the sensor's filter still holds
+        meas_force = np.where(run.inputs["force_cmd"] > 0, meas_force, 0.0)
         return out, meas_force
 
 
@@ -316,10 +373,12 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
                   [Param("motor_R", p.motor_R, 0.5 * p.motor_R, 2.0 * p.motor_R, "ohm"),
                    Param("motor_L", p.motor_L, 0.2 * p.motor_L, 5.0 * p.motor_L, "H")]),
         RigEffect("deadband_saturation", "H-bridge dead band and supply loss: a duty lost "
-                  "per period, a share of the supply lost in the switches, the source's "
-                  "resistance in the armature circuit",
+                  "per period, a share of the supply lost in the switches, a ceiling of "
+                  "the effective duty (a supply that clamps), the source's resistance in "
+                  "the armature circuit",
                   [Param("fx.deadband", 0.0, 0.0, 0.2, "duty"),
                    Param("fx.v_loss", 0.0, 0.0, 0.3, "fraction of the supply"),
+                   Param("fx.duty_max", 1.0, 0.3, 1.0, "duty"),
                    Param("motor_R", p.motor_R, p.motor_R, 1.5 * p.motor_R, "ohm")]),
         RigEffect("stribeck", "the Stribeck weakening has another shape (speed scale, "
                   "exponent)", [Param("fric.w_s", f.w_s, 0.2 * f.w_s, 5.0 * f.w_s, "rad/s"),
@@ -327,7 +386,7 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
         RigEffect("friction_hysteresis", "friction hysteresis: the pad contact is elastic "
                   "(pre-sliding) up to the sliding curve and plastic beyond, and the "
                   "friction remembers the slip speed (lag)",
-                  [Param("fx.contact_compliance", 1e-3, 5e-4, 0.1, "rad per unit mu"),
+                  [Param("fx.contact_compliance", 1e-3, 5e-4, 0.5, "rad per unit mu"),
                    Param("fx.contact_damping", 0.0, 0.0, 2.0, "s/rad"),
                    Param("fx.mem_tau", 0.0, 0.0, 0.2, "s")]),
         RigEffect("direction_friction", "friction depends on the direction of slip",
@@ -352,15 +411,23 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
                    Param("fx.act_gain", 1.0, 0.5, 1.2)],
                   delays=("fx.act_tau", "fx.act_delay"),
                   neutral={"fx.act_gain": (0.97, 1.03), "fx.act_slew": (0.0, 1e-3)}),
-        RigEffect("sensor_delay", "the force sensor reads late (delay and lag)",
+        RigEffect("sensor_delay", "the force sensor reads late: a transport delay and "
+                  "a second-order filter (an anti-alias stage; overdamped, a lag)",
                   [Param("fx.sens_delay", 0.0, 0.0, 0.1, "s"),
-                   Param("fx.sens_tau", 0.0, 0.0, 0.1, "s")],
+                   Param("fx.sens_tau", 0.0, 0.0, 0.1, "s"),
+                   Param("fx.sens_zeta", 1.0, 0.3, 3.0)],
                   delays=("fx.sens_delay", "fx.sens_tau")),
-        RigEffect("friction_drift", "friction drifts over time: a trend, and a start "
-                  "that settles (a pad cooling or warming from where the run began)",
+        RigEffect("friction_drift", "friction drifts: over time (a trend, and a start "
+                  "that settles: a pad cooling or warming from where the run began) and "
+                  "with what slides through the contact (a pad state driven by the "
+                  "dissipated power or the sliding distance: fade, wear)",
                   [Param("fx.drift_rate", 0.0, -0.05, 0.05, "1/s"),
                    Param("fx.drift_step", 0.0, -0.8, 1.5),
-                   Param("fx.drift_tau", 3.0, 0.3, 30.0, "s")]),
+                   Param("fx.drift_tau", 3.0, 0.3, 30.0, "s"),
+                   Param("fx.pad_gain", 0.0, -0.8, 0.8),
+                   Param("fx.pad_tau", 20.0, 0.5, 300.0, "s"),
+                   Param("fx.pad_load", 1.0, 0.0, 1.0),
+                   Param("fx.pad_start", 0.0, 0.0, 2.0)]),
         RigEffect("bearing_coulomb", "bearing Coulomb losses differ",
                   [Param("tc_motor", p.tc_motor, 0.0, 20.0 * p.tc_motor, "N m"),
                    Param("tc_rotor1", p.tc_rotor1, 0.0, 50.0 * p.tc_rotor1, "N m")]),
@@ -502,13 +569,15 @@ def signatures(effect: str, run: GapRun, residual: dict[str, np.ndarray]) -> dic
         # the force residual's area after each command step, per unit step: the
         # time by which the measured force trails the model's (a first-order lag
         # leaves tau, a delay d, a rate limit step / (2 rate); 0 for no lag)
-        # (steps only: a command that changes again within the window is left out)
+        # (steps only: a command that changes again within the window is left out,
+        # and a release: a released pad's reading is logged as 0, it shows no lag)
         f = residual["force"]
-        c = np.diff(run.inputs["force_cmd"])
+        cmd = run.inputs["force_cmd"]
+        c = np.diff(cmd)
         w = int(LAG_WINDOW_S * run.rate_hz)
         changes = np.flatnonzero(c)
         gaps = np.diff(np.append(changes, len(c)))
-        steps = changes[gaps >= w]
+        steps = changes[(gaps >= w) & (cmd[changes + 1] > 0)]
         if not len(steps):
             return {"force_command_steps": 0}
         area = sum(-c[i] * float(np.nansum(f[i + 1:i + 1 + w])) for i in steps)

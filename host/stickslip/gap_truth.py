@@ -120,6 +120,7 @@ PERTURB = 0.15
 BASE_FIT = ("motor_Ke", "J_rotor1", "fric.mu_s", "fric.mu_c")
 SEGMENT_S = 2.0
 SEGMENTS = 3
+COAST_S = 1.0                 # a run ends coasting: duty 0, brake released
 N_RUNS = 5
 PAUSE_S = 5.0                 # rest between the runs of a case (slow states cool)
 EXTRA = 2                     # samples simulated before/after a run for shifted logs
@@ -846,16 +847,20 @@ class Plant:
 # ---- runs and cases --------------------------------------------------------------------
 
 
-def setpoints(g: np.random.Generator, segments: int = SEGMENTS, segment_s: float = SEGMENT_S
-              ) -> list[tuple[float, float, float]]:
+def setpoints(g: np.random.Generator, segments: int = SEGMENTS, segment_s: float = SEGMENT_S,
+              coast_s: float = COAST_S) -> list[tuple[float, float, float]]:
     """One run's plan, (seconds, duty, force N) per segment: duty 0.25..0.8 at
-    1..12 N, every other segment a stick-slip one at duty 0.25..0.4, 8..14 N."""
+    1..12 N, every other segment a stick-slip one at duty 0.25..0.4, 8..14 N,
+    then ``coast_s`` at duty 0 with the brake released (a coast-down: what a
+    torque loss does where no duty is applied)."""
     plan = []
     for j in range(segments):
         if j % 2:
             plan.append((segment_s, float(g.uniform(0.25, 0.4)), float(g.uniform(8.0, 14.0))))
         else:
             plan.append((segment_s, float(g.uniform(0.25, 0.8)), float(g.uniform(1.0, 12.0))))
+    if coast_s > 0:
+        plan.append((coast_s, 0.0, 0.0))
     return plan
 
 

@@ -1,5 +1,5 @@
 """Where a simulation disagrees with its measurement: the "Where" step of the
-sim-to-real diagnosis (issue 6).
+sim-to-real diagnosis.
 
 Model-agnostic: a run is arrays of measured and simulated outputs on one uniform
 time base, plus the inputs that drove both. The residual r = measured - simulated
@@ -10,10 +10,18 @@ is localized
 * by regime, judged from the *measured* regime signal (the bit speed): stick,
   slip, transitions (+-transition_s around a stick <-> slip switch) and steady
   rotation; the time share of each and its share of the residual energy;
-* by frequency band (Welch PSD of r) and by input (input -> residual coherence);
+* next to the regimes (not exclusive with them): by direction of motion (the
+  bit sliding forward or in reverse) and with the drive stalled (its measured
+  speed at rest while its input is not 0), with the same shares;
+* by frequency band (Welch PSD of r) and by input (input -> residual coherence
+  from enough Welch averages, at the frequencies where the input has power);
 * by time window (window RMS and a drift test) and by run / set-point;
 * with residual tests: whiteness (autocorrelation, Ljung-Box) and input-residual
   cross-correlation, each with its confidence band.
+
+Sensor artefacts of the measured outputs (one-sided spikes, a zero-mean
+oscillation at rest; :mod:`stickslip.gap_artefacts`) are reported and left out
+of all of the above.
 
 Also the signature helpers the ranking step calls (pure functions):
 once_per_rev_amplitude, lag_peak, trend.
@@ -32,18 +40,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, is_dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 from scipy import stats
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
-from scipy.signal import csd, welch
+from scipy.signal import get_window, spectrogram, welch
 
 from .analysis import stuck_intervals
+from .gap_artefacts import (ARTEFACT_KINDS, Artefact, artefact_mask, artefacts, mask_artefacts,
+                            true_runs)
 
 __all__ = [
     "DEFAULT_BANDS_HZ",
+    "DIRECTIONS",
     "REGIMES",
+    "STALL",
     "BandGap",
     "Coherence",
     "CrossCorrelation",
@@ -56,10 +68,12 @@ __all__ = [
     "Trend",
     "WhereReport",
     "Whiteness",
+    "direction_masks",
     "lag_peak",
     "localize",
     "once_per_rev_amplitude",
     "regime_masks",
+    "stall_mask",
     "trend",
 ]
 
@@ -67,6 +81,19 @@ __all__ = [
 #: sample is not also counted as stick or slip, steady rotation is slip that is
 #: far from any stick and nearly constant, "slip" is the rest of the sliding.
 REGIMES = ("transition", "stick", "steady", "slip")
+#: Directions of motion of the regime signal, next to REGIMES (a forward sample
+#: is also slip, steady or a transition); stick samples are in neither.
+DIRECTIONS = ("forward", "reverse")
+#: The drive stalled: its measured speed at rest while its input is not 0.
+STALL = ("stall",)
+#: their wording in the summary
+_LABELS = {"forward": "forward motion", "reverse": "reverse motion", "stall": "drive stall",
+           "spike": "one-sided spike", "rest_oscillation": "zero-mean oscillation at rest"}
+#: NaN gaps of up to this many samples (masked spikes) are bridged linearly for
+#: the spectra and the residual tests, which need contiguous samples.
+BRIDGE_SAMPLES = 5
+#: The shortest coherence segment, samples.
+MIN_SEGMENT = 64
 DEFAULT_BANDS_HZ = ((0.0, 1.0), (1.0, 3.0), (3.0, 10.0), (10.0, 30.0), (30.0, 100.0))
 
 
@@ -83,9 +110,17 @@ class Comparison:
             a filter or the simulation has started) is ignored.
         inputs: input -> (N,) samples (e.g. "duty", "force_cmd").
         setpoint: label of the run's operating point, e.g. {"duty": 0.3, "normal_N": 10}.
-        regime_signal: measured signal that defines the regimes (bit speed), rad/s.
+        regime_signal: measured signal that defines the regimes (bit speed), rad/s;
+            None: no regime analysis (the report's regime fields are empty).
         stick_threshold_rad_s: |w| below it is stick; a measured speed never
-            reads exactly 0, hence well above the simulation's 1e-3.
+            reads exactly 0, hence well above the simulation's 1e-3. The drive
+            is stalled below it too.
+        drive_signal: measured speed of the drive (the motor), rad/s, and
+            drive_input: its input (the duty): the stall condition; None or
+            absent: none.
+        artefacts: the sensor artefacts of ``measured`` when they were found
+            before (e.g. by the caller that masked them for a fit); None: found
+            here (:func:`artefacts`).
     """
 
     name: str
@@ -94,8 +129,11 @@ class Comparison:
     simulated: Mapping[str, np.ndarray]
     inputs: Mapping[str, np.ndarray] = field(default_factory=dict)
     setpoint: Mapping[str, float] = field(default_factory=dict)
-    regime_signal: str = "w_rotor1"
+    regime_signal: str | None = "w_rotor1"
     stick_threshold_rad_s: float = 0.05
+    drive_signal: str | None = "w_motor"
+    drive_input: str | None = "duty"
+    artefacts: Sequence[Artefact] | None = None
 
 
 # ---- results -------------------------------------------------------------------
@@ -123,16 +161,22 @@ class SignalGap:
 
 @dataclass(frozen=True)
 class RegimeGap:
-    """Residual by regime (axes: signals x REGIMES).
+    """Residual by regime (axes: signals x regimes): the exclusive REGIMES, or
+    the DIRECTIONS or the STALL condition next to them.
 
     Attributes:
-        time_share: (G,) share of the time in each regime, -.
+        time_share: (G,) share of the time in each regime, -. The directions
+            and the stall leave out the rest of the time (stick; the drive
+            running), so their shares do not add up to 1, nor do their energy
+            shares.
         rms: (S, G) residual RMS in each regime, unit of the signal (nan: absent).
         energy_share: (S, G) share of each signal's residual energy, rows sum to 1.
         cell_share: (S, G) share of the total normalized residual energy.
         concentrated: per signal, the regime with the highest residual energy per
             unit time relative to the rest of the record, if that contrast reaches
-            the concentration ratio; else None (spread over the regimes).
+            the concentration ratio; else None (spread over the regimes). For
+            the directions: relative to the other direction, when both hold
+            the minimum time share.
         overall: the same for the normalized energy of all signals.
     """
 
@@ -168,12 +212,29 @@ class BandGap:
 
 @dataclass(frozen=True)
 class Coherence:
-    """Magnitude-squared coherence input -> residual, pooled over runs.
+    """Magnitude-squared coherence input -> residual, pooled over runs: sums over
+    Welch segments (Hann, 50 % overlap) as long as gives every run at least half
+    of min_averages segments and all runs together min_averages.
+
+    A bin's effective number of averages d = sum|U|^2 sum|R|^2 / sum |U|^2 |R|^2
+    over the segments, times Welch's overlap factor: the segments, when input and
+    residual have their power spread over them; far fewer at a held input's
+    high frequencies, whose power is in the few segments with a step, when the
+    residual's is there too (a transient at the steps). For independent signals
+    the coherence exceeds c with probability about (1 - c)^(d - 1).
 
     Attributes:
-        threshold: coherence that independent signals exceed at no frequency
-            bin with probability alpha (Bonferroni over the bins), -.
-        significant: peak > threshold (False for a constant input).
+        f_hz, coherence: (F,) the segment's bins; coherence nan where left out:
+            0 Hz, above the last band, where the input has no power (below
+            input_floor of its largest) and where d < min_averages / 2.
+        averages: (F,) d per bin.
+        thresholds: (F,) coherence that independent signals exceed at no kept
+            bin with probability alpha (Bonferroni over the kept bins), -.
+        peak, peak_hz, threshold: the kept bin most beyond its threshold if
+            any is, else the highest: coherence, frequency and threshold.
+        significant: peak > threshold (False for a constant input, or no bin
+            kept: then peak and threshold are nan).
+        bins: the bins kept.
     """
 
     signal: str
@@ -184,6 +245,9 @@ class Coherence:
     peak_hz: float
     threshold: float
     significant: bool
+    averages: np.ndarray
+    thresholds: np.ndarray
+    bins: int
 
 
 @dataclass(frozen=True)
@@ -276,6 +340,8 @@ class RunGap:
         window_t_s: (W,) window centres from the run start, s.
         window_rms: (S, W) residual RMS per window (nan: too few valid samples).
         trends: per signal, trend of window_rms within the run.
+        artefacts: the sensor artefacts of its measured outputs (left out of
+            all of the above).
     """
 
     name: str
@@ -285,6 +351,7 @@ class RunGap:
     window_t_s: np.ndarray
     window_rms: np.ndarray
     trends: tuple[Trend, ...]
+    artefacts: tuple[Artefact, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -325,7 +392,8 @@ class OncePerRev:
 @dataclass(frozen=True)
 class WhereReport:
     """Where the gap lies; see localize. Per-signal tuples follow ``signals``;
-    per-(signal, input) tuples are signal-major."""
+    per-(signal, input) tuples are signal-major. ``directions`` and ``stall``:
+    None when no run has the signals they need."""
 
     signals: tuple[str, ...]
     inputs: tuple[str, ...]
@@ -333,6 +401,8 @@ class WhereReport:
     test_rate_hz: float
     gaps: tuple[SignalGap, ...]
     regimes: RegimeGap
+    directions: RegimeGap | None
+    stall: RegimeGap | None
     bands: BandGap
     coherence: tuple[Coherence, ...]
     whiteness: tuple[Whiteness, ...]
@@ -343,8 +413,9 @@ class WhereReport:
 
     def summary(self) -> list[str]:
         """Short human-readable lines: the main signal first, then per signal
-        carrying >= 10 % of the energy: regime, band, tests, drift; last the
-        worst run."""
+        carrying >= 10 % of the energy: regime, band, tests, drift; the
+        directions and the stall; per signal and kind its sensor artefacts;
+        last the worst run."""
         order = sorted(range(len(self.signals)), key=lambda i: -self.gaps[i].energy_share)
         top = self.gaps[order[0]]
         others = ", ".join(f"{self.gaps[i].signal} {100 * self.gaps[i].energy_share:.0f} %"
@@ -356,6 +427,7 @@ class WhereReport:
             if self.gaps[i].energy_share < 0.1 and i != order[0]:
                 continue
             lines.append(f"{self.signals[i]}: " + "; ".join(self._signal_parts(i)))
+        lines += self._condition_lines() + self._artefact_lines()
         if len(self.runs) > 1:
             j = order[0]
             ranked = sorted(self.runs, key=lambda r: -r.nrmse[j])
@@ -372,11 +444,17 @@ class WhereReport:
     def _signal_parts(self, i: int) -> list[str]:
         rg, g = self.regimes, self.regimes.concentrated[i]
         if g is None:
-            parts = ["spread over the regimes"]
+            parts = ["spread over the regimes"] if rg.regimes else []
         else:
             k = rg.regimes.index(g)
             parts = [f"concentrated in {g} ({100 * rg.energy_share[i, k]:.0f} % of the energy "
                      f"in {100 * rg.time_share[k]:.0f} % of the time)"]
+        for cg in (self.directions, self.stall):
+            c = None if cg is None else cg.concentrated[i]
+            if c is not None:
+                k = cg.regimes.index(c)
+                parts.append(f"concentrated in {_LABELS[c]} ({100 * cg.energy_share[i, k]:.0f} % "
+                             f"of the energy in {100 * cg.time_share[k]:.0f} % of the time)")
         b = int(np.argmax(self.bands.share[i]))
         rest = float(self.bands.rest_share[i])
         if rest > self.bands.share[i, b]:
@@ -401,6 +479,38 @@ class WhereReport:
             parts.append(f"drift: residual RMS {way} within runs ({100 * tr.relative_change:+.0f} "
                          f"% over a run, Spearman p {tr.p_value:.2g})")
         return parts
+
+    def _condition_lines(self) -> list[str]:
+        """One line: the time share of each direction and of the stall, and per
+        signal its residual energy share in each and what concentrates it."""
+        cgs = [g for g in (self.directions, self.stall) if g is not None]
+        if not cgs:
+            return []
+        names = " / ".join(n for g in cgs for n in g.regimes)
+        time = " / ".join(f"{100 * t:.0f}" for g in cgs for t in g.time_share)
+        per = []
+        for i, s in enumerate(self.signals):
+            shares = " / ".join(f"{100 * e:.0f}" for g in cgs for e in g.energy_share[i])
+            conc = [g.concentrated[i] for g in cgs if g.concentrated[i] is not None]
+            why = f" (concentrated in {', '.join(conc)})" if conc else ""
+            per.append(f"{s} {shares} %{why}")
+        return [f"{names} (next to the regimes): {time} % of the time; share of the residual "
+                f"energy: " + ", ".join(per)]
+
+    def _artefact_lines(self) -> list[str]:
+        """Per signal and kind of sensor artefact: how many, their samples, the runs."""
+        found: dict[tuple[str, str], list[tuple[str, Artefact]]] = {}
+        for run in self.runs:
+            for a in run.artefacts:
+                found.setdefault((a.signal, a.kind), []).append((run.name, a))
+        lines = []
+        for (signal, kind), items in sorted(found.items(), key=lambda kv: (
+                self.signals.index(kv[0][0]), ARTEFACT_KINDS.index(kv[0][1]))):
+            runs = ", ".join(dict.fromkeys(name for name, _ in items))
+            lines.append(f"sensor artefact in {signal}: {len(items)} x {_LABELS[kind]} "
+                         f"({sum(a.count for _, a in items)} samples in {runs}; left out of "
+                         "the residual)")
+        return lines
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-safe nested dict (arrays as lists, nan / inf as None)."""
@@ -437,15 +547,88 @@ def _jsonable(x: Any) -> Any:
 # ---- signal helpers ------------------------------------------------------------
 
 
+
 def _longest_finite(ok: np.ndarray) -> slice:
     """The longest run of True: spectra and correlations need contiguous samples."""
-    m = np.concatenate([[0], ok.astype(np.int8), [0]])
-    d = np.diff(m)
-    first, end = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-    if not first.size:
+    runs = true_runs(ok)
+    if not runs:
         return slice(0, 0)
-    k = int(np.argmax(end - first))
-    return slice(int(first[k]), int(end[k]))
+    a, b = max(runs, key=lambda ab: ab[1] - ab[0])
+    return slice(a, b)
+
+
+def _bridge(x: np.ndarray, longest: int) -> np.ndarray:
+    """x with its inner NaN gaps of at most ``longest`` samples filled linearly."""
+    out = x.copy()
+    for a, b in true_runs(~np.isfinite(x)):
+        if a > 0 and b < x.size and b - a <= longest:
+            out[a:b] = np.interp(np.arange(a, b), [a - 1, b], [x[a - 1], x[b]])
+    return out
+
+
+def _n_segments(n: int, nperseg: int) -> int:
+    """Welch segments of nperseg samples with 50 % overlap in n samples."""
+    return 0 if n < nperseg else (n - nperseg) // (nperseg // 2) + 1
+
+
+def _coherence_nperseg(lengths: Sequence[int], longest: int, min_averages: int) -> int:
+    """The longest power-of-two segment up to ``longest`` that gives every run
+    at least min_averages / 2 segments and all runs together min_averages (a
+    single segment's coherence is 1 at every bin); 0 when not even MIN_SEGMENT
+    samples do."""
+    nps = longest
+    while nps >= MIN_SEGMENT:
+        k = [_n_segments(n, nps) for n in lengths]
+        if 2 * min(k) >= min_averages and sum(k) >= min_averages:
+            return nps
+        nps //= 2
+    return 0
+
+
+def _overlap_factor(nperseg: int, segments: int) -> float:
+    """Welch's variance factor of averaging ``segments`` Hann segments with 50 %
+    overlap, 1 + 2 (1 - 1/K) rho^2 (rho: the window's overlap correlation):
+    segments / factor is their effective number of independent averages."""
+    w = get_window("hann", nperseg)
+    h = nperseg // 2
+    rho = float(w[:-h] @ w[h:] / (w @ w))
+    return 1.0 + 2.0 * (1.0 - 1.0 / segments) * rho * rho
+
+
+def _segment_sums(u: np.ndarray, r: np.ndarray, nperseg: int) -> tuple[np.ndarray, ...]:
+    """Over the Welch segments of u and r (Hann, 50 % overlap, each segment's mean
+    removed), per bin: the sums of |U|^2, |R|^2, conj(U) R and |U|^2 |R|^2 (the
+    pooled spectra of a coherence and its effective number of averages)."""
+    kw: dict[str, Any] = {"window": "hann", "nperseg": nperseg, "noverlap": nperseg // 2,
+                          "mode": "complex"}
+    _, _, U = spectrogram(u, **kw)
+    _, _, R = spectrogram(r, **kw)
+    pu, pr = np.abs(U) ** 2, np.abs(R) ** 2
+    return pu.sum(axis=1), pr.sum(axis=1), (np.conj(U) * R).sum(axis=1), (pu * pr).sum(axis=1)
+
+
+def _coherence(signal: str, input: str, f: np.ndarray, sums: Sequence[np.ndarray],
+               overlap: float, f_max: float, alpha: float, input_floor: float,
+               min_averages: int) -> Coherence:
+    """Coherence from the segment sums pooled over runs (_segment_sums), with its
+    effective averages per bin (``overlap``: effective / actual segments) and
+    its thresholds (see Coherence)."""
+    uu, rr, ur, uurr = sums
+    nan = float("nan")
+    band = (f > 0) & (f < f_max)
+    top = float(uu[band].max()) if band.any() else 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = overlap * uu * rr / uurr
+        keep = band & (uu > input_floor * top) & (d >= min_averages / 2)
+        bins = int(keep.sum())
+        coh = np.where(keep, np.abs(ur) ** 2 / (uu * rr), nan)
+        thr = np.where(keep, 1.0 - (alpha / max(bins, 1)) ** (1.0 / (d - 1.0)), nan)
+    if not bins:
+        return Coherence(signal, input, f, coh, nan, nan, nan, False, d, thr, 0)
+    above = coh > thr
+    j = int(np.nanargmax(np.where(above, coh / thr, 0.0) if above.any() else coh))
+    return Coherence(signal, input, f, coh, float(coh[j]), float(f[j]), float(thr[j]),
+                     bool(coh[j] > thr[j]), d, thr, bins)
 
 
 def _lagged_sums(x: np.ndarray, y: np.ndarray, max_lag: int) -> np.ndarray:
@@ -609,6 +792,25 @@ def regime_masks(
             "steady": steady & valid, "slip": slip & valid}
 
 
+def direction_masks(w: np.ndarray, stick_threshold_rad_s: float = 0.05) -> dict[str, np.ndarray]:
+    """Boolean masks of DIRECTIONS over the samples of the measured bit speed w
+    (rad/s): "forward" while it slides forward (w >= threshold), "reverse" while
+    it slides backwards (w <= -threshold); stick and NaN samples are in neither.
+    Not exclusive with REGIMES (a forward sample is also slip, steady or a
+    transition)."""
+    w = np.asarray(w, dtype=np.float64)
+    return {"forward": w >= stick_threshold_rad_s, "reverse": w <= -stick_threshold_rad_s}
+
+
+def stall_mask(w_drive: np.ndarray, drive_input: np.ndarray,
+               threshold_rad_s: float = 0.05) -> np.ndarray:
+    """Samples where the drive is stalled: its measured speed |w_drive| (rad/s)
+    below the threshold while its input (the duty) is not 0; NaN samples are not."""
+    u = np.asarray(drive_input, dtype=np.float64)
+    w = np.asarray(w_drive, dtype=np.float64)
+    return (np.abs(w) < threshold_rad_s) & (u != 0) & np.isfinite(u)
+
+
 # ---- localize ------------------------------------------------------------------
 
 
@@ -617,17 +819,76 @@ def _band_label(lo: float, hi: float) -> str:
 
 
 def _concentrated(energy: np.ndarray, time: np.ndarray, min_time: float,
-                  ratio: float) -> str | None:
+                  ratio: float, names: Sequence[str] = REGIMES) -> str | None:
     """The regime where the residual energy per unit time is highest relative to
     the rest of the record (energy / time inside over energy / time outside), if
     that contrast is >= ratio. Inside over *outside*, not over the mean, so that a
     regime holding most of the time can still be named."""
+    if not energy.size:
+        return None
     with np.errstate(divide="ignore", invalid="ignore"):
         inside = energy / time
         outside = (1.0 - energy) / (1.0 - time)
         q = np.where(time >= min_time, np.where(outside > 0, inside / outside, np.inf), 0.0)
     k = int(np.argmax(q))
-    return REGIMES[k] if q[k] >= ratio else None
+    return names[k] if q[k] >= ratio else None
+
+
+def _direction_concentrated(energy: np.ndarray, time: np.ndarray, min_time: float,
+                            ratio: float) -> str | None:
+    """The direction whose residual energy per unit time is >= ratio times the
+    other's (_concentrated within the sliding time), when both hold at least
+    min_time of the record: with one direction only there is nothing to compare."""
+    if time.size < 2 or time.min() < min_time or energy.sum() <= 0:
+        return None
+    return _concentrated(energy / energy.sum(), time / time.sum(), 0.0, ratio, DIRECTIONS)
+
+
+def _partition_gap(names: Sequence[str], sq: np.ndarray, n: np.ndarray, time_share: np.ndarray,
+                   res_sq: np.ndarray, dev_sq: np.ndarray,
+                   concentrate: Callable[[np.ndarray, np.ndarray], str | None]) -> RegimeGap:
+    """The RegimeGap of the residual energy ``sq`` (S, G) over ``n`` (S, G)
+    samples in each of ``names``; ``concentrate(energy shares, time shares)``
+    names the one that concentrates the gap, or None."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(sq / n)
+        share = np.nan_to_num(sq / res_sq[:, None])
+        norm = np.where(dev_sq > 0, 1.0 / dev_sq, 0.0)
+    total = float(np.sum(res_sq * norm))
+    cell = sq * norm[:, None] / (total if total > 0 else 1.0)
+    return RegimeGap(tuple(names), time_share, rms, share, cell,
+                     tuple(concentrate(share[s], time_share) for s in range(sq.shape[0])),
+                     concentrate(cell.sum(axis=0), time_share))
+
+
+def _condition_masks(run: Any, measured: Mapping[str, np.ndarray], directions: bool
+                     ) -> dict[str, tuple[np.ndarray, int]]:
+    """A run's direction masks (if ``directions``) and stall mask (if it has the
+    drive's signal and input) from its ``measured`` outputs, each with the
+    samples it was judged on."""
+    out: dict[str, tuple[np.ndarray, int]] = {}
+    if directions:
+        w = measured[run.regime_signal]
+        out.update({k: (m, int(np.isfinite(w).sum()))
+                    for k, m in direction_masks(w, run.stick_threshold_rad_s).items()})
+    drive, u = getattr(run, "drive_signal", "w_motor"), getattr(run, "drive_input", "duty")
+    if drive in measured and u in run.inputs:
+        w = measured[drive]
+        ui = np.asarray(run.inputs[u], dtype=np.float64)
+        out["stall"] = (stall_mask(w, ui, run.stick_threshold_rad_s),
+                        int((np.isfinite(w) & np.isfinite(ui)).sum()))
+    return out
+
+
+def _run_artefacts(run: Any) -> tuple[Artefact, ...]:
+    """A run's sensor artefacts as given, else found in its measured outputs
+    (its speeds: the drive's and the regime signal)."""
+    given = getattr(run, "artefacts", None)
+    if given is not None:
+        return tuple(given)
+    speeds = tuple(s for s in (getattr(run, "drive_signal", "w_motor"), run.regime_signal) if s)
+    return tuple(artefacts(run.measured, run.inputs, float(run.rate_hz), speeds=speeds,
+                           drive=getattr(run, "drive_input", "duty") or ""))
 
 
 def localize(
@@ -644,6 +905,8 @@ def localize(
     alpha: float = 0.01,
     concentration_ratio: float = 2.0,
     min_time_share: float = 0.01,
+    min_averages: int = 16,
+    input_floor: float = 1e-6,
 ) -> WhereReport:
     """Localize the residual measured - simulated of ``runs`` (see the module doc).
 
@@ -651,7 +914,9 @@ def localize(
         runs: Comparison-like objects sharing one rate_hz and the same signal keys.
         transition_s, steady_window_s, steady_rtol: regime definitions (regime_masks).
         bands_hz: [low, high) bands, Hz, clipped at Nyquist.
-        resolution_hz: Welch bin spacing (one grid for all runs, so spectra pool).
+        resolution_hz: Welch bin spacing (one grid for all runs, so spectra pool);
+            the coherence's is coarser when the runs are too short for
+            min_averages segments of it.
         window_s: time window of the window RMS and drift test, s.
         max_lag_s: largest lag of the whiteness and cross-correlation tests, s.
         test_rate_hz: the tests run on block means down to about this rate (a
@@ -661,6 +926,14 @@ def localize(
         concentration_ratio, min_time_share: a regime "concentrates" the gap when
             its residual energy per unit time is >= concentration_ratio times that
             of the rest of the record and it holds at least min_time_share of the time.
+            The same for the stall; a direction against the other direction.
+        min_averages: coherence segments pooled over the runs, and half of it in
+            each run (see Coherence).
+        input_floor: coherence bins where the input's power is below this share
+            of its largest are left out.
+
+    Each run's sensor artefacts (its ``artefacts``, else :func:`artefacts` of its
+    measured outputs) are left out of everything and reported in RunGap.
     """
     if not runs:
         raise ValueError("no runs")
@@ -675,12 +948,16 @@ def localize(
                              f"{signals}")
         if set(r.inputs) != set(inputs):
             raise ValueError(f"run {r.name}: inputs must be {inputs}")
-        if r.regime_signal not in r.measured:
+        if r.regime_signal is not None and r.regime_signal not in r.measured:
             raise ValueError(f"run {r.name}: regime signal {r.regime_signal!r} not measured")
-    S, I, G = len(signals), len(inputs), len(REGIMES)
+    # regimes only when every run has the signal that defines them
+    regime_names = REGIMES if all(r.regime_signal is not None for r in runs) else ()
+    S, I, G = len(signals), len(inputs), len(regime_names)
     nyq = rate / 2.0
     bands = np.array([(lo, min(hi, nyq)) for lo, hi in bands_hz if lo < nyq], dtype=np.float64)
     nperseg = 1 << int(round(math.log2(rate / resolution_hz)))
+    coh_nps = _coherence_nperseg([len(r.measured[signals[0]]) for r in runs], nperseg,
+                                 min_averages)
     q = max(1, int(rate // test_rate_hz))
     t_rate = rate / q
     K = max(1, int(round(max_lag_s * t_rate)))
@@ -692,15 +969,23 @@ def localize(
     reg_sq = np.zeros((S, G))
     reg_n = np.zeros((S, G))
     time_n = np.zeros(G)
+    conds = DIRECTIONS + STALL
+    cond_sq = np.zeros((S, len(conds)))
+    cond_n = np.zeros((S, len(conds)))
+    cond_t = np.zeros(len(conds))          # samples in each condition
+    cond_of = np.zeros(len(conds))         # samples it was judged on
     band_e = np.zeros((S, bands.shape[0]))
     total_e = np.zeros(S)
     f_ref = np.fft.rfftfreq(nperseg, 1.0 / rate)
     psd_sum = np.zeros((S, f_ref.size))
     psd_n = np.zeros(S)
-    puu = np.zeros((S, I, f_ref.size))
-    prr = np.zeros((S, I, f_ref.size))
-    pur = np.zeros((S, I, f_ref.size), dtype=np.complex128)
-    n_seg = np.zeros((S, I))
+    f_coh = np.fft.rfftfreq(coh_nps, 1.0 / rate) if coh_nps else np.zeros(0)
+    puu = np.zeros((S, I, f_coh.size))
+    prr = np.zeros((S, I, f_coh.size))
+    pur = np.zeros((S, I, f_coh.size), dtype=np.complex128)
+    puurr = np.zeros((S, I, f_coh.size))
+    n_seg = np.zeros((S, I))               # segments, and their effective number
+    n_avg = np.zeros((S, I))
     acf_sum = np.zeros((S, K + 1))
     xc_sum = np.zeros((S, I, 2 * K + 1))
     uu_sum = np.zeros((S, I))
@@ -714,10 +999,23 @@ def localize(
     win = max(1, int(round(window_s * rate)))
 
     for run in runs:
-        masks = regime_masks(run.measured[run.regime_signal], rate, run.stick_threshold_rad_s,
-                             transition_s, steady_window_s, steady_rtol)
-        n = masks["stick"].size
-        time_n += [masks[g].sum() for g in REGIMES]
+        # the sensor artefacts count nowhere: not in the residual, nor in the
+        # regime signal (its samples there are in no regime)
+        found = _run_artefacts(run)
+        meas = mask_artefacts(run.measured, artefact_mask(run.measured, found))
+        masks, valid = {}, True
+        if regime_names:
+            masks = regime_masks(meas[run.regime_signal], rate,
+                                 run.stick_threshold_rad_s, transition_s, steady_window_s,
+                                 steady_rtol)
+            valid = np.isfinite(meas[run.regime_signal])
+        n = len(meas[signals[0]])
+        time_n += [masks[g].sum() for g in regime_names]
+        cmasks = _condition_masks(run, meas, bool(regime_names))
+        for c, g in enumerate(conds):
+            if g in cmasks:
+                cond_t[c] += cmasks[g][0].sum()
+                cond_of[c] += cmasks[g][1]
         n_w = n // win
         wt = (np.arange(n_w) + 0.5) * win / rate
         r_rms, r_nrmse = np.full(S, np.nan), np.full(S, np.nan)
@@ -725,9 +1023,9 @@ def localize(
         trs = []
         u_all = {k: np.asarray(run.inputs[k], dtype=np.float64) for k in inputs}
         for s, name in enumerate(signals):
-            m = np.asarray(run.measured[name], dtype=np.float64)
+            m = meas[name]
             r = m - np.asarray(run.simulated[name], dtype=np.float64)
-            ok = np.isfinite(r) & np.isfinite(run.measured[run.regime_signal])
+            ok = np.isfinite(r) & valid
             rv = r[ok]
             if rv.size:
                 e, d = float(rv @ rv), float(np.sum((m[ok] - m[ok].mean()) ** 2))
@@ -736,10 +1034,15 @@ def localize(
                 n_valid[s] += rv.size
                 r_rms[s] = math.sqrt(e / rv.size)
                 r_nrmse[s] = math.sqrt(e / d) if d > 0 else float("nan")
-            for k, g in enumerate(REGIMES):
+            for k, g in enumerate(regime_names):
                 sel = masks[g] & ok
                 reg_sq[s, k] += float(np.sum(r[sel] ** 2))
                 reg_n[s, k] += sel.sum()
+            for c, g in enumerate(conds):
+                if g in cmasks:
+                    sel = cmasks[g][0] & ok
+                    cond_sq[s, c] += float(np.sum(r[sel] ** 2))
+                    cond_n[s, c] += sel.sum()
             # windows: RMS where at least half the samples are valid
             rz = np.where(ok, r, 0.0)[:n_w * win].reshape(n_w, win)
             cnt = ok[:n_w * win].reshape(n_w, win).sum(axis=1)
@@ -750,9 +1053,10 @@ def localize(
             if good.sum() >= 2 and np.median(w_rms[s][good]) > 0:
                 pooled_t[s].append(wt[good])
                 pooled_y[s].append(w_rms[s][good] / np.median(w_rms[s][good]))
-            # spectra on the longest contiguous stretch
-            sl = _longest_finite(ok)
-            rs = r[sl]
+            # spectra on the longest contiguous stretch (masked spikes bridged)
+            rf = _bridge(np.where(ok, r, np.nan), BRIDGE_SAMPLES)
+            sl = _longest_finite(np.isfinite(rf))
+            rs = rf[sl]
             if rs.size >= 16:
                 nps = min(nperseg, rs.size)
                 f, p = welch(rs, fs=rate, nperseg=nps, detrend=False)
@@ -770,19 +1074,19 @@ def localize(
                     n_test[s] += rb.size
             for i, key in enumerate(inputs):
                 u = u_all[key]
-                sl2 = _longest_finite(ok & np.isfinite(u))
-                us, rs2 = u[sl2], r[sl2]
+                sl2 = _longest_finite(np.isfinite(rf) & np.isfinite(u))
+                us, rs2 = u[sl2], rf[sl2]
                 if us.size < 16 or np.ptp(us) == 0:
                     continue
-                nps = min(nperseg, us.size)
-                f, pu = welch(us, fs=rate, nperseg=nps)
-                _, pr = welch(rs2, fs=rate, nperseg=nps)
-                _, pc = csd(us, rs2, fs=rate, nperseg=nps)
-                puu[s, i] += np.interp(f_ref, f, pu) * us.size
-                prr[s, i] += np.interp(f_ref, f, pr) * us.size
-                pur[s, i] += (np.interp(f_ref, f, pc.real) + 1j * np.interp(f_ref, f, pc.imag)) \
-                    * us.size
-                n_seg[s, i] += us.size / nps
+                if coh_nps and us.size >= coh_nps:
+                    uu, rr, ur, uurr = _segment_sums(us, rs2, coh_nps)
+                    puu[s, i] += uu
+                    prr[s, i] += rr
+                    pur[s, i] += ur
+                    puurr[s, i] += uurr
+                    k_seg = _n_segments(us.size, coh_nps)
+                    n_seg[s, i] += k_seg
+                    n_avg[s, i] += k_seg / _overlap_factor(coh_nps, k_seg)
                 ub, rb2 = _block_mean(us, q), _block_mean(rs2, q)
                 if ub.size > K + 1:
                     ub, rb2 = ub - ub.mean(), rb2 - rb2.mean()
@@ -792,7 +1096,7 @@ def localize(
                     uacf_sum[s, i] += _lagged_sums(ub, ub, K)[K:]
                     n_xtest[s, i] += ub.size
         run_gaps.append(RunGap(run.name, dict(getattr(run, "setpoint", None) or {}), r_rms,
-                               r_nrmse, wt, w_rms, tuple(trs)))
+                               r_nrmse, wt, w_rms, tuple(trs), found))
 
     with np.errstate(invalid="ignore", divide="ignore"):
         nrmse = np.sqrt(res_sq / dev_sq)
@@ -802,17 +1106,19 @@ def localize(
                                float(nrmse[s]), float(100 * (1 - nrmse[s])), float(e_share[s]))
                      for s in range(S))
         time_share = time_n / time_n.sum()
-        reg_rms = np.sqrt(reg_sq / reg_n)
-        reg_share = reg_sq / res_sq[:, None]
-        cell = reg_sq / dev_sq[:, None]
-        cell = cell / np.nansum(cell) if np.nansum(cell) > 0 else cell
-    reg_share = np.nan_to_num(reg_share)
-    cell = np.nan_to_num(cell)
-    regimes = RegimeGap(
-        REGIMES, time_share, reg_rms, reg_share, cell,
-        tuple(_concentrated(reg_share[s], time_share, min_time_share, concentration_ratio)
-              for s in range(S)),
-        _concentrated(cell.sum(axis=0), time_share, min_time_share, concentration_ratio))
+        cond_share = cond_t / cond_of
+    regimes = _partition_gap(regime_names, reg_sq, reg_n, time_share, res_sq, dev_sq,
+                             lambda e, t: _concentrated(e, t, min_time_share,
+                                                        concentration_ratio, regime_names))
+    dr, st = slice(0, len(DIRECTIONS)), slice(len(DIRECTIONS), len(conds))
+    directions = (_partition_gap(DIRECTIONS, cond_sq[:, dr], cond_n[:, dr], cond_share[dr],
+                                 res_sq, dev_sq, lambda e, t: _direction_concentrated(
+                                     e, t, min_time_share, concentration_ratio))
+                  if regime_names and cond_of[0] > 0 else None)
+    stall = (_partition_gap(STALL, cond_sq[:, st], cond_n[:, st], cond_share[st], res_sq, dev_sq,
+                            lambda e, t: _concentrated(e, t, min_time_share,
+                                                       concentration_ratio, STALL))
+             if cond_of[st].all() else None)
 
     with np.errstate(invalid="ignore", divide="ignore"):
         share = np.nan_to_num(band_e / total_e[:, None])
@@ -822,24 +1128,12 @@ def localize(
                        tuple(labels[int(np.argmax(share[s]))] for s in range(S)), f_ref,
                        psd_mean)
 
-    # coherence and its significance level: for d independent averages the
-    # coherence of independent signals exceeds c with probability (1 - c)^(d-1);
-    # Bonferroni over the bins up to the last band
-    in_band = (f_ref > 0) & (f_ref < bands[-1, 1])
-    coh_list = []
-    for s in range(S):
-        for i in range(I):
-            with np.errstate(invalid="ignore", divide="ignore"):
-                coh = np.nan_to_num(np.abs(pur[s, i]) ** 2 / (puu[s, i] * prr[s, i]))
-            d = max(n_seg[s, i], 2.0)
-            thr = 1.0 - (alpha / max(int(in_band.sum()), 1)) ** (1.0 / (d - 1.0))
-            if n_seg[s, i] > 0:
-                j = int(np.argmax(np.where(in_band, coh, -1.0)))
-                peak, peak_hz = float(coh[j]), float(f_ref[j])
-            else:
-                peak, peak_hz = float("nan"), float("nan")
-            coh_list.append(Coherence(signals[s], inputs[i], f_ref, coh, peak, peak_hz, thr,
-                                      bool(peak > thr)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        overlap = np.where(n_seg > 0, n_avg / n_seg, 1.0)
+    coh_list = [_coherence(signals[s], inputs[i], f_coh,
+                           (puu[s, i], prr[s, i], pur[s, i], puurr[s, i]), float(overlap[s, i]),
+                           float(bands[-1, 1]), alpha, input_floor, min_averages)
+                for s in range(S) for i in range(I)]
 
     lags_s = np.arange(1, K + 1) / t_rate
     white_list = []
@@ -880,5 +1174,6 @@ def localize(
 
     pooled = tuple(trend(np.concatenate(pooled_y[s]), np.concatenate(pooled_t[s]))
                    if pooled_y[s] else trend(np.empty(0), np.empty(0)) for s in range(S))
-    return WhereReport(signals, inputs, rate, t_rate, gaps, regimes, band_gap, tuple(coh_list),
-                       tuple(white_list), tuple(xc_list), pooled, tuple(run_gaps), alpha)
+    return WhereReport(signals, inputs, rate, t_rate, gaps, regimes, directions, stall, band_gap,
+                       tuple(coh_list), tuple(white_list), tuple(xc_list), pooled,
+                       tuple(run_gaps), alpha)

@@ -8,6 +8,7 @@ standard set (`stickslip diagnose --blind`) is what scores the method.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import math
@@ -85,6 +86,36 @@ def test_no_effect_gives_no_significant_gap() -> None:
         assert v["gap"] == pytest.approx(v["floor"], rel=0.06), o
 
 
+def test_sensor_spikes_are_masked_from_the_fit_and_reported() -> None:
+    """One-sided spikes of the force reading (a loose load-cell wire) are the
+    sensor's: nearly all found, nothing else masked; the no-effect case then
+    stays within the noise, while left in they would put its force gap above
+    the floor."""
+    case = B.make_case(17, "none")
+    g = np.random.default_rng(3)
+    spiky, injected = [], {}
+    for r in case.runs:
+        force = r.outputs["force"].copy()
+        at = g.choice(np.flatnonzero(force > 2.0)[::10], 20, replace=False)   # apart
+        force[at] += 4.0
+        injected[r.name] = set(at.tolist())
+        spiky.append(dataclasses.replace(r, outputs={**r.outputs, "force": force}))
+    masked, lines = G.mask_artefacts(GR.RigGapModel(), spiky)
+    found = {r.name: set(np.flatnonzero(np.isnan(r.outputs["force"])).tolist()) for r in masked}
+    assert all(found[k] <= injected[k] for k in found)             # nothing else masked
+    assert sum(map(len, found.values())) >= 0.95 * sum(map(len, injected.values()))
+    assert all(np.array_equal(np.isnan(m.outputs[o]), np.isnan(r.outputs[o]))
+               for m, r in zip(masked, spiky) for o in ("w_motor", "w_rotor1"))
+    d = G.diagnose(GR.RigGapModel(), spiky, GR.library(), seed=17)
+    assert d.artefacts == lines and all("spike" in a for a in lines)
+    assert any(m.startswith(f"sensor artefacts masked from the fit ({len(lines)})")
+               for m in d.messages)
+    assert d.verdict == "no significant gap", d.summary()
+    hold = [r for r in spiky if r.name in d.holdout]
+    unmasked = G.score(GR.RigGapModel(), d.base.values, hold).output_gap("force")
+    assert unmasked > d.floors()["force"]["limit"] > d.base_score.output_gap("force")
+
+
 def test_an_effect_outside_the_library_is_not_attributed() -> None:
     case = B.make_case(21, "outside", "servo")        # actuator_lag withheld
     assert "actuator_lag" not in case.library
@@ -146,16 +177,33 @@ def test_a_model_that_is_not_ours() -> None:
     assert d0.verdict == "no significant gap", d0.summary()
 
 
+def _free_block(ex):
+    """The example's block as a model that says nothing of how it measures:
+    free runs only, no predict(), no synthesize()."""
+
+    @dataclasses.dataclass
+    class FreeBlock:
+        extra: list = dataclasses.field(default_factory=list)
+        name: str = "heated block"
+        outputs: tuple = ("T",)
+        params = ex.Block.params
+        simulate = ex.Block.simulate
+
+    return FreeBlock()
+
+
 def test_the_floor_of_a_model_without_a_sensor_model_is_simulated_too() -> None:
-    """The thermal block has no synthesize(): its floor is its own free run
-    plus the declared noise, scored as the runs. A 1.5 s thermometer delay
-    (gap 1.5 floors) is then above it and named; a 0.2 s one is not."""
+    """A model without synthesize(): its floor is its own free run plus the
+    declared noise, scored as the runs. A 1.5 s thermometer delay (gap 1.5
+    floors) is then above it and named; a 0.2 s one is not."""
     ex = _thermal_example()
-    d = G.diagnose(ex.Block(), ex.make_runs(delay_s=1.5), ex.CANDIDATES)
+    model = _free_block(ex)
+    assert not hasattr(model, "synthesize") and not hasattr(model, "predict")
+    d = G.diagnose(model, ex.make_runs(delay_s=1.5), ex.CANDIDATES)
     assert d.floor.method == "simulated" and d.floor.sd() > 0
     assert d.verdict == "explained" and d.explanation == ["sensor_delay"], d.summary()
     assert d.candidates[0].effect_values["delay_s"] == pytest.approx(1.5, abs=0.3)
-    d = G.diagnose(ex.Block(), ex.make_runs(delay_s=0.2), ex.CANDIDATES)
+    d = G.diagnose(model, ex.make_runs(delay_s=0.2), ex.CANDIDATES)
     assert d.verdict == "no significant gap" and d.explanation == [], d.summary()
 
 

@@ -10,10 +10,10 @@ The targets: top-1 >= 90 % of the effect cases above the calibrated floor,
 at most 20 % of the effect cases within the noise, false attribution <= 5 %
 over the no-effect, outside-the-library, parameter-only and shifted cases (on
 these few cases: none at all). The virtual rig's subset meets all three. The
-independent generator's meets the last two; its top-1 is 60 % (3 of 5: free
-play with a hub inertia and a supply that sags and clamps are missed; 60 % on
-its full set too), checked at that level so that it cannot fall further
-unseen: the 90 % target is not met there (docs/diagnosis.md, "Validation").
+independent generator's meets the last two; its top-1 is 5 of 6 (a pad fading
+with its temperature is missed: the base re-fit takes it, "model inadequate";
+86 % on its full set), checked at that level so that it cannot fall unseen:
+the 90 % target is not met there (docs/diagnosis.md, "Validation").
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import pytest
 from stickslip import gap_blind as B
 
 #: the top-1 each subset must reach (the target, or where it stands)
-TOP1 = {B.GENERATORS[0]: 0.9, B.GENERATORS[1]: 0.6}
+TOP1 = {B.GENERATORS[0]: 0.9, B.GENERATORS[1]: 0.8}
 
 
 def _check(s: dict, gen: str) -> None:
@@ -46,3 +46,17 @@ def test_blind_subset(gen: str) -> None:
     _check(s, gen)
     # a log shifted by a sample is never put down to an effect
     assert all(not r.named for r in res if r.kind == "shifted")
+
+
+def test_another_draw_is_the_same_cases_from_other_seeds(capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    from stickslip import cli, gap_truth
+
+    std, other = B.truth_specs(), B.truth_specs(draw=1)
+    assert [(s.kind, s.form, s.level, s.shift) for s in std] == \
+        [(s.kind, s.form, s.level, s.shift) for s in other]
+    assert not {s.seed for s in std} & {s.seed for s in other}
+    a, b = gap_truth.generate(std[0], n_runs=1), gap_truth.generate(other[0], n_runs=1)
+    assert a.fx != b.fx                        # another magnitude of the same form
+    assert cli.main(["diagnose", "--blind", "--draw", "-1"]) == 2
+    assert "--draw -1: allowed 0..1000" in capsys.readouterr().err

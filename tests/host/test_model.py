@@ -155,6 +155,30 @@ def test_a_settling_drift_scales_the_pad_force_as_its_formula_says() -> None:
     assert np.ptp(runs[0][:, -1]) > 1.0        # the pad acts: the rotor's speed varies
 
 
+def test_the_angle_harmonics_scale_the_pad_force_as_their_formula_says() -> None:
+    """run_modified's angle factors, from the last inertia's angle th at the
+    sample's start: (N + A cos(th - phi) + a2 cos 2th + b2 sin 2th) (1 + b cos(th
+    - phi) + c2 cos 2th + s2 sin 2th + c3 cos 3th + s3 sin 3th), equal those
+    factors applied to the normal force given along the same trajectory."""
+    rig = stickslip.RigParams()
+    n, dt = 3000, 1e-3
+    u, normal = np.full(n, 0.6), np.full(n, 4.0)
+    fx = {"pos_amp": 0.1, "pos_phase": 0.7, "pos_add": 0.8, "pos_harmonics": (0.1, -0.2, 0.15, 0.05),
+          "pos_add2": (0.3, -0.4)}
+    m = stickslip.Model(rig, stickslip.SimSettings(h=5e-4), precision="double")
+    out = m.run_modified(u, normal, 2, dt, **fx)
+    th = np.concatenate([[0.0], out["theta"][:-1]])          # at each sample's start
+    c2, s2, c3, s3 = fx["pos_harmonics"]
+    once = np.cos(th - fx["pos_phase"])
+    factor = (1 + fx["pos_amp"] * once + c2 * np.cos(2 * th) + s2 * np.sin(2 * th)
+              + c3 * np.cos(3 * th) + s3 * np.sin(3 * th))
+    given = (normal + fx["pos_add"] * once + 0.3 * np.cos(2 * th) - 0.4 * np.sin(2 * th)) * factor
+    m = stickslip.Model(rig, stickslip.SimSettings(h=5e-4), precision="double")
+    plain = m.run_modified(u, given, 2, dt)
+    np.testing.assert_allclose(out["w"], plain["w"], rtol=1e-7, atol=1e-9)
+    assert np.ptp(th) > 4 * np.pi and np.ptp(factor) > 0.5     # turns, and the factor moves
+
+
 def test_free_play_out_of_range_names_the_field_and_changes_nothing() -> None:
     m = stickslip.Model(stickslip.RigParams(), precision="double")
     m.set_play(0.05)

@@ -3,8 +3,11 @@
 truth generators (the virtual rig and the independent stickslip.gap_truth,
 read as CSV), diagnosed without being told, against the targets: top-1 >= 90 %
 of the effect cases above the calibrated floor, at most 20 % of the effect
-cases within the noise, false attribution <= 5 %. Merges key "gap_blind" into
-out/bench.json (also `stickslip diagnose --blind`, which prints each case)."""
+cases within the noise, false attribution <= 5 %; and the independent
+generator's cases drawn again from other seeds ("independent, draw 1": the
+library was tuned on the misses of the standard draw, not on these). Merges
+key "gap_blind" into out/bench.json (also `stickslip diagnose --blind [--draw
+1]`, which prints each case)."""
 from __future__ import annotations
 
 import json
@@ -24,15 +27,17 @@ TARGETS = {"top1_accuracy": (">=", 0.90), "within_noise_rate": ("<=", 0.20),
 
 def main() -> int:
     out = {"cores": os.cpu_count(), "targets": {k: f"{op} {v}" for k, (op, v) in TARGETS.items()}}
-    for gen in B.GENERATORS:
-        specs = B.standard_cases() if gen == B.GENERATORS[0] else B.truth_specs()
+    sets = [(B.GENERATORS[0], B.GENERATORS[0], B.standard_cases()),
+            (B.GENERATORS[1], B.GENERATORS[1], B.truth_specs()),
+            (f"{B.GENERATORS[1]}, draw 1", B.GENERATORS[1], B.truth_specs(draw=1))]
+    for key, gen, specs in sets:
         t0 = time.monotonic()
-        res = B.run_all(specs, generator=gen, progress=lambda r, gen=gen: print(
-            f"  {gen}: {r.kind} {r.effect} -> {r.verdict} {r.explanation}", flush=True))
+        res = B.run_all(specs, generator=gen, progress=lambda r, key=key: print(
+            f"  {key}: {r.kind} {r.effect} -> {r.verdict} {r.explanation}", flush=True))
         sc = B.score(res)
         met = {k: (sc[k] >= v if op == ">=" else sc[k] <= v) for k, (op, v) in TARGETS.items()}
-        out[gen] = {**sc, "wall_s": round(time.monotonic() - t0, 1), "targets_met": met}
-        print(B.describe_score(sc, gen), flush=True)
+        out[key] = {**sc, "wall_s": round(time.monotonic() - t0, 1), "targets_met": met}
+        print(B.describe_score(sc, key), flush=True)
     print(json.dumps(out, indent=1))
     print(f"wrote {bench_json.merge('gap_blind', out).relative_to(ROOT)}")
     return 0
