@@ -10,6 +10,7 @@ Run by `make board-test` (part of `make test`), after `make firmware simboard`.
 from __future__ import annotations
 
 import csv
+import io
 import struct
 import subprocess
 import time
@@ -238,9 +239,12 @@ def test_speed_loop_and_force_loop_reach_and_hold_their_set_points(board: Board)
 
 
 def _truth(path: Path) -> dict[str, list[float]]:
-    """The plant's true state (simboard --truth), as columns."""
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
+    """The plant's true state (simboard --truth), as columns. The board is still
+    writing the file: a last line without its newline is cut short, left out."""
+    text = path.read_text()
+    if not text.endswith("\n"):
+        text = text[:text.rfind("\n") + 1]
+    rows = list(csv.DictReader(io.StringIO(text)))
     return {k: [float(r[k]) for r in rows] for k in rows[0]}
 
 
