@@ -77,11 +77,19 @@ def _truth(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+#: How far the recording may end before a kill beyond the flush interval: the
+#: link's latency and the host reading behind the board (an idle machine: up to
+#: 10 ms; the 2-core CI machine running the suite: 180 ms seen). A recorder
+#: flushing once a second would lose up to a second.
+LAG_S = 0.4
+
+
 def test_sigkill_of_the_host_loses_at_most_a_flush_interval_and_the_board_stops(
         tmp_path: Path) -> None:
     """Three runs, each killed at a random moment: every recording loads (no
     footer), its rows are complete and end at most one flush interval (plus the
-    link's latency) before the kill; the board, silent host, turns the motor off
+    link's latency and how far the host lags the board on a loaded machine:
+    LAG_S) before the kill; the board, silent host, turns the motor off
     TIMEOUT_MS after the last command."""
     flush = 0.1
     exp = _experiment(tmp_path, 60, flush)
@@ -117,7 +125,7 @@ def test_sigkill_of_the_host_loses_at_most_a_flush_interval_and_the_board_stops(
     for t_kill, lost_s in kills:
         print(f"killed at board time {t_kill:.3f} s: the recording ends {1e3 * lost_s:.0f} ms "
               f"before (flush interval {1e3 * flush:.0f} ms)")
-        assert -0.01 <= lost_s <= flush + 0.15, lost_s
+        assert -0.01 <= lost_s <= flush + LAG_S, lost_s
         # the last command (a keep-alive) came at most 0.1 s before the kill
         running = (tr["t_s"] > t_kill - 0.1) & (tr["t_s"] < t_kill)
         stopped = (tr["t_s"] > t_kill + timeout_s + 0.01) & (tr["t_s"] < t_kill + 0.7)
