@@ -149,6 +149,14 @@ class GapModel(Protocol):
 
 
 class Effect(Protocol):
+    """A candidate. Optional: ``forms``, the family's physical forms (Effects
+    of their own, each with a ``form`` name): each is fitted alone and the
+    family stands for the one the training runs favour (BIC), so that forms
+    are not summed into one over-flexible formula. ``requires``: parameter
+    name -> the smallest magnitude at which the effect is what it is named (a
+    free play of 0 is no free play, whatever its hub fits): a fit short of it
+    on every one is never named."""
+
     name: str
     description: str
 
@@ -533,6 +541,13 @@ class CandidateResult:
     share_ci: tuple[float, float] = (0.0, 0.0)
     worse: list[str] = field(default_factory=list)   # outputs it makes worse (Floor)
     evidence: dict[str, Any] = field(default_factory=dict)
+    form: str | None = None        # the family's form it stands for (Effect.forms); a
+    #                                pair's: its parts' forms joined by " + " ("" for none)
+    absent: list[str] = field(default_factory=list)  # fitted short of Effect.requires
+
+    @property
+    def label(self) -> str:
+        return _label(self.name, self.form)
 
     @property
     def significant(self) -> bool:
@@ -540,9 +555,10 @@ class CandidateResult:
         bootstrap's lower bound at least MIN_SHARE_LOW), the training runs
         favour it (dBIC < -10), and it makes no output worse: an effect that is
         there improves every output it acts on (an actuator's delay that
-        fits a late force sensor spoils the speeds)."""
+        fits a late force sensor spoils the speeds); and it is there (its fit
+        meets the effect's ``requires``)."""
         return (self.share >= MIN_SHARE and self.share_ci[0] >= MIN_SHARE_LOW
-                and self.delta_bic < -10.0 and not self.worse)
+                and self.delta_bic < -10.0 and not self.worse and not self.absent)
 
 
 #: The verdicts, in the order they are decided.
@@ -583,7 +599,7 @@ class Diagnosis:
         return next((c for c in self.candidates + self.pairs if c.name == name), None)
 
     def ranking(self) -> list[dict[str, Any]]:
-        return [{"effect": c.name, "shrink": c.shrink, "shrink_ci": list(c.shrink_ci),
+        return [{"effect": c.name, "form": c.form, "shrink": c.shrink, "shrink_ci": list(c.shrink_ci),
                  "share": c.share, "share_ci": list(c.share_ci),
                  "gap_holdout": c.gap_holdout, "delta_bic": c.delta_bic, "p_best": c.p_best,
                  "significant": c.significant, "values": c.effect_values,
@@ -616,7 +632,7 @@ class Diagnosis:
             head = ("explained by" if self.verdict == "explained" else "partly explained by")
             left = (f"; left above the floor: {', '.join(self.left_above)}"
                     if self.left_above else "; nothing left above the floor")
-            return (f"{head} {c.name}: {self._gap_line()}; with it {c.gap_holdout:.3f} "
+            return (f"{head} {c.label}: {self._gap_line()}; with it {c.gap_holdout:.3f} "
                     f"(removes {100 * c.share:.0f} % of the gap above the floor, 95 % CI "
                     f"{100 * c.share_ci[0]:.0f}..{100 * c.share_ci[1]:.0f} %; shrink "
                     f"{100 * c.shrink:.0f} %){left}")
@@ -709,8 +725,21 @@ def _with_effect(effect: Effect, base: GapModel, base_fit: Fit, train: Sequence[
     gh = sc.gap()
     res = CandidateResult(effect.name, getattr(effect, "description", effect.name), f,
                           {n: f.values[n] for n in eff_names}, tr.gap(), gh,
-                          1.0 - gh / g0 if g0 > 0 else 0.0, (0.0, 0.0), f.bic - base_fit.bic)
+                          1.0 - gh / g0 if g0 > 0 else 0.0, (0.0, 0.0), f.bic - base_fit.bic,
+                          form=getattr(effect, "form", None) or None,
+                          absent=_absent(effect, f.values))
     return res, sc
+
+
+def _absent(effect: Effect, values: dict[str, float]) -> list[str]:
+    """The effect's ``requires`` its fitted ``values`` fall short of, when they
+    fall short of every one (a pair: of either part's); else empty."""
+    if isinstance(effect, _Pair):
+        return _absent(effect.a, values) + _absent(effect.b, values)
+    req = getattr(effect, "requires", None) or {}
+    short = [f"{n} = {values[n]:.3g} (needs {m:g})" for n, m in req.items()
+             if abs(values[n]) < m]
+    return short if req and len(short) == len(req) else []
 
 
 _WORKER: tuple[Any, ...] = ()
@@ -735,7 +764,7 @@ def _fit_effects(effects: list[Effect], ctx: tuple[Any, ...], jobs: int | None,
         out = []
         for eff in effects:
             if progress:
-                progress(eff.name)
+                progress(_label(eff.name, getattr(eff, "form", None)))
             out.append(_with_effect(eff, *ctx))
         return out
     # the runs go to each worker once (initializer), each task is one effect; the
@@ -748,8 +777,37 @@ def _fit_effects(effects: list[Effect], ctx: tuple[Any, ...], jobs: int | None,
         for i, eff in enumerate(effects):
             out.append(futs[i].result())
             if progress:
-                progress(eff.name)
+                progress(_label(eff.name, getattr(eff, "form", None)))
         return out
+
+
+def _label(name: str, form: str | None) -> str:
+    """A name with the forms it stands for, e.g. "a + b (hub)"."""
+    forms = [f for f in (form or "").split(" + ") if f]
+    return f"{name} ({', '.join(forms)})" if forms else name
+
+
+def _fit_families(candidates: Sequence[Effect], ctx: tuple[Any, ...], jobs: int | None,
+                  progress: Callable[[str], None] | None
+                  ) -> tuple[list[CandidateResult], list[Score], list[Effect]]:
+    """Each candidate fitted and scored (``_fit_effects``); a family's forms
+    each alone, the family represented by its form of lowest training BIC.
+    Returns the results (named for the family), their scores and the effect
+    each stands for (the form, for pairs)."""
+    tasks = [(i, f) for i, e in enumerate(candidates)
+             for f in (getattr(e, "forms", None) or [e])]
+    fitted = _fit_effects([f for _, f in tasks], ctx, jobs, progress)
+    best: dict[int, tuple[CandidateResult, Score, Effect]] = {}
+    for (i, f), (r, sc) in zip(tasks, fitted):
+        if i not in best or r.fit.bic < best[i][0].fit.bic:
+            best[i] = (r, sc, f)
+    out = []
+    for i, e in enumerate(candidates):
+        r, sc, f = best[i]
+        if f is not e:
+            r = dataclasses.replace(r, name=e.name, form=getattr(f, "form", None) or f.name)
+        out.append((r, sc, f))
+    return [r for r, _, _ in out], [sc for _, sc, _ in out], [f for _, _, f in out]
 
 
 @dataclass
@@ -894,15 +952,13 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
                          messages=msgs, alignment=align, **common)
     adq = adequacy(base, base_fit.values, base_score)
     ctx = (base, base_fit, train, hold, base_score)
-    fitted = _fit_effects(list(candidates), ctx, jobs, progress)
-    results = [r for r, _ in fitted]
-    scores = [sc for _, sc in fitted]
+    results, scores, forms = _fit_families(candidates, ctx, jobs, progress)
     picks = _picks(names, rng)
     _intervals(results, scores, base_score, floor, picks, p_best=True)
     order = sorted(range(len(results)), key=lambda i: -results[i].share)
     results = [results[i] for i in order]
     scores = [scores[i] for i in order]
-    effects = [candidates[i] for i in order]
+    effects = [forms[i] for i in order]
     if signatures is not None:
         base_res = {r.name: {o: r.outputs[o] - v
                              for o, v in compared_outputs(base)(base_fit.values, r).items()}
@@ -949,6 +1005,9 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
                                   or pairs[best_pair].share > chosen.share + PAIR_GAIN):
         chosen, chosen_score = pairs[best_pair], pscores[best_pair]
     for c in results[:3]:
+        if c.absent and c.share >= MIN_SHARE:
+            msgs.append(f"{c.label} would remove {100 * c.share:.0f} % of the gap above the "
+                        f"floor, but its fit has {', '.join(c.absent)}: not the effect named")
         if c.worse and c.share >= MIN_SHARE:
             msgs.append(f"{c.name} would remove {100 * c.share:.0f} % of the gap above the "
                         f"floor but makes {', '.join(c.worse)} worse: not its cause")
@@ -1072,6 +1131,11 @@ class _Pair:
     def description(self) -> str:
         return f"{self.a.description}; {self.b.description}"
 
+    @property
+    def form(self) -> str | None:
+        forms = [getattr(x, "form", None) or "" for x in (self.a, self.b)]
+        return " + ".join(forms) if any(forms) else None
+
     def params(self) -> list[Param]:
         return self.a.params() + self.b.params()
 
@@ -1079,9 +1143,26 @@ class _Pair:
         return self.b.extend(self.a.extend(model))
 
 
+def extended(base: GapModel, candidates: Sequence[Effect], result: CandidateResult
+             ) -> GapModel:
+    """The base with the effect(s) a ranked result stands for (a family's
+    form where it has one; "a + b": both)."""
+    by = {c.name: c for c in candidates}
+    names = result.name.split(" + ")
+    forms = (result.form or "").split(" + ")
+    forms += [""] * (len(names) - len(forms))
+    model = base
+    for name, form in zip(names, forms):
+        eff = by[name]
+        if form:
+            eff = next(f for f in eff.forms if (getattr(f, "form", None) or f.name) == form)
+        model = eff.extend(model)
+    return model
+
+
 __all__ = ["VERDICTS", "Adequacy", "Alignment", "CandidateResult", "Diagnosis", "Effect", "Fit",
            "Floor", "GapModel", "GapRun", "Param", "Score", "SimulationRefused", "adequacy",
            "alignment",
-           "calibrated_floor", "compared_outputs", "diagnose", "fit", "noise_floor",
+           "calibrated_floor", "compared_outputs", "diagnose", "extended", "fit", "noise_floor",
            "output_shrinks", "refit_bounds", "residuals", "score", "shifted", "split",
            "unidentified"]

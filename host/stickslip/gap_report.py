@@ -132,24 +132,16 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     bit = regime_signal(base)
     where = gap_where.localize(_where_runs(base, d.base.values, hold, bit))
     gap_plots.gap_map(where, out / "gap_map.png", title="gap map: base model, held-out runs")
-    by = {c.name: c for c in candidates}
-
-    def extended(name: str) -> G.GapModel:
-        """The base with the effect(s) of a ranking entry ("a" or "a + b")."""
-        ext = base
-        for part in name.split(" + "):
-            ext = by[part].extend(ext)
-        return ext
-
     ranked = d.candidates + d.pairs
     # free runs of the base and of every ranked candidate, once each
     free = {"base": free_runs(base, d.base.values, hold)}
-    free.update({c.name: free_runs(extended(c.name), c.fit.values, hold) for c in ranked})
+    free.update({c.name: free_runs(G.extended(base, candidates, c), c.fit.values, hold)
+                 for c in ranked})
     best_model = best_values = free_best = None
     where_after = None
     chosen = d.chosen
     if chosen is not None:
-        best_model, best_values = extended(chosen.name), chosen.fit.values
+        best_model, best_values = G.extended(base, candidates, chosen), chosen.fit.values
         free_best = free[chosen.name]
         where_after = gap_where.localize(_where_runs(best_model, best_values, hold, bit))
         gap_plots.gap_map(where_after, out / "gap_map_after.png",
@@ -208,7 +200,7 @@ def write(d: G.Diagnosis, base: G.GapModel, runs: Sequence[G.GapRun],
     L.append(f"| - | base model | | | | | | | | {errs('base')}|")
     for i, c in enumerate(ranked, 1):
         vals = ", ".join(f"{k.split('.')[-1]} {v:.3g}" for k, v in c.effect_values.items())
-        L.append(f"| {i} | {c.name} | {100 * c.share:.0f} % | {100 * c.share_ci[0]:.0f} .. "
+        L.append(f"| {i} | {c.label} | {100 * c.share:.0f} % | {100 * c.share_ci[0]:.0f} .. "
                  f"{100 * c.share_ci[1]:.0f} % | {100 * c.shrink:.1f} % | "
                  f"{100 * c.shrink_ci[0]:.1f} .. "
                  f"{100 * c.shrink_ci[1]:.1f} % | {c.delta_bic:.0f} | {c.p_best:.2f} | "

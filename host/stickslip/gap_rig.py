@@ -7,13 +7,14 @@ window of the encoder angles, and the force sensor's reading.
 
 Candidates are written here, on the host, each a physical family a modeller
 would try (docs/diagnosis.md, "Candidate library"); they are deliberately not
-the virtual rig's effect models (hil/plant/effects.c) nor the independent
-generator's (stickslip.gap_truth), so the blind validation is not circular:
-e.g. the plant's LuGre bristles against an elasto-plastic contact and a
-friction-memory lag of the sliding curve here, its heated pad against a trend,
-a settling start and a pad state driven by the measured slip, its servo with
-slew limit and linkage against a slew limit, a second-order response, a dead
-time and a gain.
+the independent generator's effect models (stickslip.gap_truth), and but for
+one form not the virtual rig's (hil/plant/effects.c), so the blind validation
+is not circular: e.g. the plant's heated pad against a trend, a settling start
+and a pad state driven by the measured slip, its servo with slew limit and
+linkage against a slew limit, a second-order response, a dead time and a gain.
+The one: friction_hysteresis' damped bristles are sim_c's LuGre law, as the
+plant's are (a damped bristle contact is that law), so the virtual rig's LuGre
+cases are circular; the independent generator's damped pads are not LuGre.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import numpy as np
 from . import estimate as E
 from . import gap_artefacts
 from .gap import GapRun, Param, SimulationRefused
+from .params import ChainParams
 from .sim import Model, ParameterError, RigParams, SimSettings
 
 OUTPUTS = ("w_motor", "w_rotor1", "force")
@@ -166,6 +168,28 @@ def pad_factor(run: GapRun, fx: dict[str, float]) -> np.ndarray:
     return np.maximum(1.0 + fx["pad_gain"] * y, 0.05)
 
 
+#: The hub form's contact: damping ratio of the hub on its contact spring, and
+#: the model step against the contact's period (step x natural frequency).
+HUB_ZETA = 0.2
+HUB_STEP = 0.2
+
+
+def hub_chain(p: RigParams, share: float, k_contact: float) -> ChainParams:
+    """The rig's chain with a coupling hub beyond the motor's free play: a
+    share of J_motor moved onto its own inertia, joined to the motor by a
+    contact spring (the spring the play is in, sim_c's spring 1) and to rotor 2
+    by shaft 1."""
+    c = Model(p).chain
+    j_hub = share * p.J_motor
+    c_contact = 2.0 * HUB_ZETA * math.sqrt(k_contact * j_hub)
+    return dataclasses.replace(
+        c, n=4, J=np.array([p.J_motor - j_hub, j_hub, c.J[1], c.J[2]]),
+        k=np.array([0.0, k_contact, c.k[1], c.k[2]]),
+        c=np.array([0.0, c_contact, c.c[1], c.c[2]]),
+        b=np.array([c.b[0], 0.0, c.b[1], c.b[2]]),
+        tc=np.array([c.tc[0], 0.0, c.tc[1], c.tc[2]]))
+
+
 @dataclass
 class RigGapModel:
     """The rig model with the parameters in ``fit`` free (bounds: factors of the
@@ -270,6 +294,12 @@ class RigGapModel:
         rig_fields = {k: x for k, x in v.items() if not k.startswith("fx.")}
         p = E.with_params(self.rig, rig_fields)
         fx = {k[3:]: x for k, x in v.items() if k.startswith("fx.")}
+        if "bristle_compliance" in fx:
+            # damped bristles (sim_c's SS_FRIC_LUGRE): the contact deflects
+            # while it slides too, and its damping acts on the deflection rate
+            p.fric = dataclasses.replace(p.fric, law="lugre",
+                                         sigma0=1.0 / fx["bristle_compliance"],
+                                         sigma1=fx.get("bristle_damping", 0.0))
         if "contact_compliance" in fx:
             # the pad contact as an elasto-plastic spring and damper instead of
             # the stick switch (sim_c's SS_FRIC_ELASTOPLASTIC)
@@ -295,9 +325,15 @@ class RigGapModel:
         normal = np.clip(force, 0.0, p.normal_max)
         if "pad_gain" in fx:     # scales the friction, not the force the sensor reads
             normal = np.minimum(normal * pad_factor(run, fx), p.normal_max)
-        every = max(1, math.ceil(1.0 / (rate * self.h_max) - 1e-9))
+        h_max = self.h_max
         try:
-            m = Model(p, SimSettings(h=1.0 / (rate * every)), precision="double")
+            chain: RigParams | ChainParams = p
+            if "hub_share" in fx:
+                chain = hub_chain(p, fx["hub_share"], fx["hub_k"])
+                h_max = min(h_max, HUB_STEP / math.sqrt(fx["hub_k"] / (fx["hub_share"]
+                                                                       * p.J_motor)))
+            every = max(1, math.ceil(1.0 / (rate * h_max) - 1e-9))
+            m = Model(chain, SimSettings(h=1.0 / (rate * every)), precision="double")
             if "play" in fx:
                 m.set_play(fx["play"])
             out = m.run_modified(duty, normal, every, 1.0 / rate,
@@ -350,12 +386,28 @@ class RigEffect:
     delays: tuple[str, ...] = ()
     #: and the ranges of its other parameters that mean "no effect" (name -> (lo, hi))
     neutral: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: a family's physical forms, each fitted alone (gap.Effect); a form's name
+    form: str = ""
+    forms: tuple["RigEffect", ...] = ()
+    #: the smallest magnitudes at which it is the effect named (gap.Effect)
+    requires: dict[str, float] = field(default_factory=dict)
 
     def params(self) -> list[Param]:
         return list(self.extra)
 
     def extend(self, model: Any) -> Any:
         return model.with_extra(self.extra, self.name)
+
+
+def _family(name: str, description: str, *forms: RigEffect) -> RigEffect:
+    """A candidate of several physical forms (gap.Effect.forms), its parameters
+    theirs side by side."""
+    return RigEffect(name, description, [q for f in forms for q in f.extra], forms=forms)
+
+
+#: Free play smaller than this is none (a third of the encoders' step): a hub
+#: fitted without it is a compliant coupling, not the backlash named.
+PLAY_MIN = 1e-3     # rad
 
 
 #: The "parameters" pseudo-candidate's range: within this factor of the nominal.
@@ -383,12 +435,19 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
         RigEffect("stribeck", "the Stribeck weakening has another shape (speed scale, "
                   "exponent)", [Param("fric.w_s", f.w_s, 0.2 * f.w_s, 5.0 * f.w_s, "rad/s"),
                                 Param("fric.delta", f.delta, 0.5, 2.0)]),
-        RigEffect("friction_hysteresis", "friction hysteresis: the pad contact is elastic "
-                  "(pre-sliding) up to the sliding curve and plastic beyond, and the "
-                  "friction remembers the slip speed (lag)",
-                  [Param("fx.contact_compliance", 1e-3, 5e-4, 0.5, "rad per unit mu"),
-                   Param("fx.contact_damping", 0.0, 0.0, 2.0, "s/rad"),
-                   Param("fx.mem_tau", 0.0, 0.0, 0.2, "s")]),
+        _family("friction_hysteresis", "friction hysteresis and memory: an elastic "
+                "(pre-sliding) contact, plastic beyond the sliding curve, whose friction "
+                "remembers the slip speed; or damped bristles that deflect while sliding too",
+                RigEffect("friction_hysteresis", "elasto-plastic contact with a memory of "
+                          "the slip speed (lag)",
+                          [Param("fx.contact_compliance", 1e-3, 5e-4, 0.5, "rad per unit mu"),
+                           Param("fx.contact_damping", 0.0, 0.0, 2.0, "s/rad"),
+                           Param("fx.mem_tau", 0.0, 0.0, 0.2, "s")], form="elastoplastic"),
+                RigEffect("friction_hysteresis", "damped bristles (LuGre): the deflection "
+                          "relaxes towards the sliding curve's, its rate damped",
+                          [Param("fx.bristle_compliance", 3e-3, 3e-3, 0.5, "rad per unit mu"),
+                           Param("fx.bristle_damping", 0.0, 0.0, 2.0, "s/rad")],
+                          form="bristles")),
         RigEffect("direction_friction", "friction depends on the direction of slip",
                   [Param("fx.dir_asym", 0.0, -0.3, 0.3)]),
         RigEffect("position_friction", "friction and pad force vary with the angle of "
@@ -399,8 +458,18 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
                    Param("fx.pos_phase", 0.0, -math.pi, math.pi, "rad")]
                   + [Param(f"fx.pos_{k}", 0.0, -0.4, 0.4) for k in ("c2", "s2", "c3", "s3")]
                   + [Param(f"fx.pos_add_{k}", 0.0, -3.0, 3.0, "N") for k in ("c2", "s2")]),
-        RigEffect("backlash", "free play in the motor coupling: shaft 1 carries no torque "
-                  "within the play", [Param("fx.play", 0.0, 0.0, 0.2, "rad")]),
+        _family("backlash", "free play in the motor coupling: shaft 1 carries no torque "
+                "within the play; or a coupling hub beyond the play, its own inertia on a "
+                "contact spring",
+                RigEffect("backlash", "free play in shaft 1",
+                          [Param("fx.play", 0.0, 0.0, 0.2, "rad")], form="shaft",
+                          requires={"fx.play": PLAY_MIN}),
+                RigEffect("backlash", "free play between the motor and a coupling hub (a "
+                          "share of J_motor) on a contact spring, shaft 1 beyond the hub",
+                          [Param("fx.play", 0.0, 0.0, 0.2, "rad"),
+                           Param("fx.hub_share", 0.02, 0.005, 0.1),
+                           Param("fx.hub_k", 200.0, 30.0, 1000.0, "N m/rad")], form="hub",
+                          requires={"fx.play": PLAY_MIN})),
         RigEffect("actuator_lag", "the brake servo lags the command and falls short of it: "
                   "a slew-rate limit, a second-order response (or, overdamped, a lag), a "
                   "dead time and a gain, from the state the run starts in",
@@ -417,17 +486,21 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
                    Param("fx.sens_tau", 0.0, 0.0, 0.1, "s"),
                    Param("fx.sens_zeta", 1.0, 0.3, 3.0)],
                   delays=("fx.sens_delay", "fx.sens_tau")),
-        RigEffect("friction_drift", "friction drifts: over time (a trend, and a start "
-                  "that settles: a pad cooling or warming from where the run began) and "
-                  "with what slides through the contact (a pad state driven by the "
-                  "dissipated power or the sliding distance: fade, wear)",
-                  [Param("fx.drift_rate", 0.0, -0.05, 0.05, "1/s"),
-                   Param("fx.drift_step", 0.0, -0.8, 1.5),
-                   Param("fx.drift_tau", 3.0, 0.3, 30.0, "s"),
-                   Param("fx.pad_gain", 0.0, -0.8, 0.8),
-                   Param("fx.pad_tau", 20.0, 0.5, 300.0, "s"),
-                   Param("fx.pad_load", 1.0, 0.0, 1.0),
-                   Param("fx.pad_start", 0.0, 0.0, 2.0)]),
+        _family("friction_drift", "friction drifts: over time (a trend, and a start "
+                "that settles: a pad cooling or warming from where the run began), or with "
+                "what slides through the contact (a pad state driven by the dissipated "
+                "power or the sliding distance: fade, wear)",
+                RigEffect("friction_drift", "friction drifts over time: a trend and a start "
+                          "that settles",
+                          [Param("fx.drift_rate", 0.0, -0.05, 0.05, "1/s"),
+                           Param("fx.drift_step", 0.0, -0.8, 1.5),
+                           Param("fx.drift_tau", 3.0, 0.3, 30.0, "s")], form="time"),
+                RigEffect("friction_drift", "a pad state driven by the dissipated power or "
+                          "the sliding distance (fade, wear)",
+                          [Param("fx.pad_gain", 0.0, -0.8, 0.8),
+                           Param("fx.pad_tau", 20.0, 0.5, 300.0, "s"),
+                           Param("fx.pad_load", 1.0, 0.0, 1.0),
+                           Param("fx.pad_start", 0.0, 0.0, 2.0)], form="pad")),
         RigEffect("bearing_coulomb", "bearing Coulomb losses differ",
                   [Param("tc_motor", p.tc_motor, 0.0, 20.0 * p.tc_motor, "N m"),
                    Param("tc_rotor1", p.tc_rotor1, 0.0, 50.0 * p.tc_rotor1, "N m")]),

@@ -84,9 +84,10 @@ between runs). The true rig is the nominal with the base fit's parameters
 load cell's noise is U(0.12, 0.25) N; everything is drawn from the case's seed
 (a case and its "none" twin of the same seed share rig, set-points and noise).
 
-:func:`cases` lists the 36 specs: 22 "effect" (:data:`FORMS`: two forms of
-each of the eight effects the blind set covers plus one of motor_electrics,
-each at a clear magnitude, five of them again near the visible limit), 3
+:func:`cases` lists the 37 specs: 23 "effect" (:data:`FORMS`: two forms of
+each of the eight effects the blind set covers, three of friction_hysteresis,
+plus one of motor_electrics, each at a clear magnitude, five of them again
+near the visible limit), 3
 "none", 4 "outside" (no candidate covers them: a coupling inertia inside shaft
 2, a compliant disc hub, a gear-mesh ripple, a stiffening shaft), 4 "param" (a
 shaft stiffness or an inertia the base fit does not re-fit, 5..15 % off) and 3
@@ -221,6 +222,10 @@ FORMS: dict[str, Form] = {f.key: f for f in [
          "Dahl bristle friction instead of the stick switch: mu' = w / comp "
          "sgn(q) |q|^alpha, q = 1 - mu sgn(w) / mu_k(|w|) (pre-sliding compliance comp, "
          "rad per unit mu)", {"comp": (0.04, 0.4)}, {"alpha": (1.5, 2.5)}),
+    Form("friction_hysteresis", "damped_bristles", "friction_hysteresis",
+         "damped bristles: the Dahl contact with the bristles' damping in the friction, "
+         "mu + damp mu' (mu' as in the Dahl form; damp in s)",
+         {"comp": (0.02, 0.15), "damp": (0.02, 0.12)}, {"alpha": (1.3, 2.5)}),
     Form("friction_hysteresis", "rate_state", "friction_hysteresis",
          "rate-and-state memory: mu = mu_c + (mu_s - mu_c) phi, phi relaxing to the "
          "Stribeck weakening over the slip distance d_c while slipping, healing to 1 "
@@ -337,7 +342,8 @@ class Plant:
             struct = "coupling"
         elif form == "outside/compliant_disc" and f["comp"] > 0:
             struct = "disc"
-        elif form == "friction_hysteresis/dahl" and f["comp"] > 0:
+        elif form in ("friction_hysteresis/dahl", "friction_hysteresis/damped_bristles") \
+                and f["comp"] > 0:
             dahl = True
         elif form == "friction_hysteresis/rate_state" and f["d_c"] > 0:
             rate_state = True
@@ -455,6 +461,7 @@ class Plant:
         # Dahl and rate-and-state parameters
         d_sig = 1.0 / f["comp"] if dahl else 0.0
         d_alpha = f.get("alpha", 1.0)
+        d_damp = f.get("damp", 0.0)
         rs_dc = f.get("d_c", 1.0)
         rs_th = max(f.get("t_heal", 0.0), 1e-6)
 
@@ -598,13 +605,13 @@ class Plant:
             if dahl:
                 z = x[7]
                 rn = rn_of(th1, N, sc) if rn_of is not None else r * N * sc
-                out[5] = (t_on1 - rn * (z + muv * w1) - coul(tc1_t, w1)) * iJ1
+                dz = 0.0
                 if w1 != 0.0:
                     a = w1 if w1 > 0 else -w1
                     q = 1.0 - (z if w1 > 0 else -z) / mu_k(a)
-                    out.append(w1 * d_sig * (q ** d_alpha if q >= 0 else -((-q) ** d_alpha)))
-                else:
-                    out.append(0.0)
+                    dz = w1 * d_sig * (q ** d_alpha if q >= 0 else -((-q) ** d_alpha))
+                out[5] = (t_on1 - rn * (z + d_damp * dz + muv * w1) - coul(tc1_t, w1)) * iJ1
+                out.append(dz)
                 return out
             if mode == 0:
                 out[2] = 0.0
@@ -967,6 +974,7 @@ _EFFECT_CASES: list[tuple[str, float]] = [
     ("actuator_lag/servo2", 0.1), ("sensor_delay/antialias2", 0.05),
     ("position_friction/harmonics", 0.1), ("backlash/hub", 0.1),
     ("friction_hysteresis/dahl", 0.1),
+    ("friction_hysteresis/damped_bristles", 0.8),
 ]
 _OUTSIDE_CASES: list[tuple[str, float]] = [
     ("outside/coupling_inertia", 0.7), ("outside/compliant_disc", 0.6),
@@ -982,7 +990,7 @@ SHORT = ("none", "param:k_shaft2", "shifted:1", "outside/gear_ripple",
 
 
 def cases(short: bool = False) -> list[CaseSpec]:
-    """The case specs (35; ``short``: the 10 of SHORT, spanning the kinds)."""
+    """The case specs (37; ``short``: the 10 of SHORT, spanning the kinds)."""
     out: list[CaseSpec] = []
     seed = 1
     for form, level in _EFFECT_CASES:

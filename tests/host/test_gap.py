@@ -154,6 +154,22 @@ def test_a_pad_cooling_from_a_hot_start_is_named_as_drift() -> None:
     assert best.shrink > 0.3
 
 
+def test_a_damped_bristle_pad_is_named_with_its_bristles() -> None:
+    """A LuGre pad with soft, damped bristles (sigma0 5 /rad, sigma1 0.5 s/rad):
+    the elasto-plastic form leaves it unexplained (5 % of the gap, the plant's
+    own law 49 %); friction_hysteresis' bristles form names it and finds the
+    bristles. The plant's LuGre is sim_c's law, as the form's is: this checks
+    the form's reach; the independent generator's damped Dahl pads are the
+    blind check."""
+    rig = B.true_rig(np.random.default_rng(20_005))
+    runs, _ = B.make_runs("[lugre]\nenabled = true\nsigma0 = 5\nsigma1 = 0.5\n", 5, rig=rig)
+    d = G.diagnose(GR.RigGapModel(), runs, GR.library(), seed=5)
+    assert d.explanation == ["friction_hysteresis"], d.summary()
+    assert d.chosen.form == "bristles" and d.chosen.share > 0.7
+    assert 1.0 / d.chosen.effect_values["fx.bristle_compliance"] == pytest.approx(5.0, rel=0.3)
+    assert d.chosen.effect_values["fx.bristle_damping"] == pytest.approx(0.5, rel=0.3)
+
+
 def _thermal_example():
     spec = importlib.util.spec_from_file_location("thermal_gap",
                                                   ROOT / "docs" / "examples" / "thermal_gap.py")
@@ -175,6 +191,70 @@ def test_a_model_that_is_not_ours() -> None:
     # and with an honest sensor there is nothing to explain
     d0 = G.diagnose(ex.Block(), ex.make_runs(delay_s=0.0), ex.CANDIDATES)
     assert d0.verdict == "no significant gap", d0.summary()
+
+
+@dataclasses.dataclass
+class _Form:
+    """One of a family's forms: an effect of the example with a form name."""
+
+    effect: object
+    form: str
+    name: str = "heat_path"
+    requires: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def description(self) -> str:
+        return self.effect.description
+
+    def params(self) -> list:
+        return self.effect.params()
+
+    def extend(self, model):
+        return self.effect.extend(model)
+
+
+@dataclasses.dataclass
+class _Family:
+    forms: list
+    name: str = "heat_path"
+    description: str = "the heat path differs: the heater saturates, or the thermometer lags"
+
+    def params(self) -> list:
+        return [p for f in self.forms for p in f.params()]
+
+    def extend(self, model):
+        raise AssertionError("a family is fitted form by form, never as their sum")
+
+
+def test_a_family_is_fitted_form_by_form_and_stands_for_the_one_that_fits() -> None:
+    """The example's two candidates as the forms of one family: each is fitted
+    alone (never both parameters at once), the family is named with the form
+    the training runs favour, and the report's model is that form's."""
+    ex = _thermal_example()
+    fam = _Family([_Form(ex.CANDIDATES[0], "saturation"), _Form(ex.CANDIDATES[1], "lag")])
+    runs = ex.make_runs(delay_s=20.0)
+    d = G.diagnose(ex.Block(), runs, [fam], jobs=1)
+    assert d.explanation == ["heat_path"], d.summary()
+    best = d.candidates[0]
+    assert best.form == "lag" and set(best.effect_values) == {"delay_s"}
+    assert best.effect_values["delay_s"] == pytest.approx(20.0, abs=0.5)
+    assert d.summary().startswith("explained by heat_path (lag):")
+    assert [p.name for p in G.extended(ex.Block(), [fam], best).params()] == ["C", "R", "delay_s"]
+
+
+def test_a_candidate_fitted_short_of_what_it_requires_is_not_named() -> None:
+    """An effect that is only what it is named above a magnitude (a free play
+    of 0 is none): the thermometer's delay, required to be at least 30 s, is
+    fitted at 20 s and so not named, with a note; required at 5 s it is."""
+    ex = _thermal_example()
+    runs = ex.make_runs(delay_s=20.0)
+    d = G.diagnose(ex.Block(), runs, [_Form(ex.CANDIDATES[1], "", requires={"delay_s": 30.0})],
+                   jobs=1)
+    assert d.explanation == [] and d.candidates[0].absent, d.summary()
+    assert any("not the effect named" in m for m in d.messages), d.messages
+    d = G.diagnose(ex.Block(), runs, [_Form(ex.CANDIDATES[1], "", requires={"delay_s": 5.0})],
+                   jobs=1)
+    assert d.explanation == ["heat_path"] and not d.candidates[0].absent, d.summary()
 
 
 def _free_block(ex):

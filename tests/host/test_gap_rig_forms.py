@@ -11,6 +11,7 @@ import pytest
 
 from stickslip import gap_rig as GR
 from stickslip.gap import GapRun
+from stickslip.sim import Model, RigParams, SimSettings
 
 RATE = 1000.0
 
@@ -81,3 +82,22 @@ def test_a_released_pad_reads_zero_in_the_model_as_logged() -> None:
     out = model.simulate(values, run)["force"]
     assert np.all(out[600:] == 0.0)
     assert out[610 - 20] > 1.0            # it still read the pad when the command was on
+
+
+def test_a_hub_on_a_stiff_contact_is_part_of_the_motor() -> None:
+    """The backlash hub form moves a share of J_motor onto its own inertia:
+    the total inertia is kept, and on a contact far stiffer than shaft 1 the
+    chain's modes are the rig's (the hub's own mode above them); a soft
+    contact lowers the first mode (the comparison can fail)."""
+    p = RigParams()
+    rig = Model(p).natural_freqs()
+    stiff = GR.hub_chain(p, 0.02, 1e6)
+    assert float(np.sum(stiff.J)) == pytest.approx(float(np.sum(Model(p).chain.J)), rel=1e-12)
+    w = Model(stiff, SimSettings(h=1e-6)).natural_freqs()
+    assert len(w) == len(rig) + 1
+    assert w[0] < 1e-3 and rig[0] < 1e-3           # the free chain's rigid-body mode
+    np.testing.assert_allclose(w[1:len(rig)], rig[1:], rtol=2e-3)
+    hub = math.sqrt(1e6 * (1.0 / (0.02 * p.J_motor) + 1.0 / (0.98 * p.J_motor)))
+    assert w[-1] == pytest.approx(hub, rel=0.01)
+    soft = Model(GR.hub_chain(p, 0.02, 30.0)).natural_freqs()
+    assert soft[1] < 0.97 * rig[1]

@@ -223,7 +223,7 @@ def test_each_form_changes_the_outputs_and_vanishes_at_zero(key: str,
 
 def test_cases_span_the_kinds_and_name_real_candidates() -> None:
     cs = T.cases()
-    assert 24 <= len(cs) <= 36
+    assert 24 <= len(cs) <= 40
     assert {c.kind for c in cs} == {"effect", "none", "outside", "param", "shifted"}
     names = {e.name for e in GR.library()}
     eff = [c for c in cs if c.kind == "effect"]

@@ -2,8 +2,9 @@
 """A LuGre pad stronger than the blind set draws (sigma0 5 and 10 /rad, sigma1
 0.5 s/rad; the blind set: 20-80 and 0.2-1), diagnosed with the whole library,
 against the ceiling: the held-out shrink of the plant's own law (sim_c's LuGre)
-fitted as if it were a candidate. A test of the library only, never part of
-it (that would be circular). Numbers quoted in docs/diagnosis.md. About 1 min.
+fitted as if it were a candidate. friction_hysteresis' bristles form is that
+law, so it should meet the ceiling: this shows the form's reach, not blind
+validation. Numbers quoted in docs/diagnosis.md. About 2 min.
 
     .venv/bin/python tools/diagnosis/strong_lugre.py
 """
