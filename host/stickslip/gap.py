@@ -37,7 +37,9 @@ its sensor model). Then, in this order, a verdict (:data:`VERDICTS`):
 * *unexplained*: none is significant.
 
 Each candidate is fitted with its own parameters and a bounded re-fit of the
-base's (:func:`refit_bounds`, so a flexible term cannot swallow the physics);
+base's (:func:`refit_bounds`, so a flexible term cannot swallow the physics),
+a family's forms each alone (``Effect.forms``, the family named with the one
+of lowest training BIC);
 the best single one is tried in a pair with each of the next two when it
 leaves a gap above the floor (forward selection: the second fitted on what the
 first, as fitted, leaves).
@@ -599,8 +601,8 @@ class Diagnosis:
         return next((c for c in self.candidates + self.pairs if c.name == name), None)
 
     def ranking(self) -> list[dict[str, Any]]:
-        return [{"effect": c.name, "form": c.form, "shrink": c.shrink, "shrink_ci": list(c.shrink_ci),
-                 "share": c.share, "share_ci": list(c.share_ci),
+        return [{"effect": c.name, "form": c.form, "shrink": c.shrink,
+                 "shrink_ci": list(c.shrink_ci), "share": c.share, "share_ci": list(c.share_ci),
                  "gap_holdout": c.gap_holdout, "delta_bic": c.delta_bic, "p_best": c.p_best,
                  "significant": c.significant, "values": c.effect_values,
                  "evidence": c.evidence} for c in self.candidates + self.pairs]
