@@ -789,6 +789,11 @@ def _label(name: str, form: str | None) -> str:
     return f"{name} ({', '.join(forms)})" if forms else name
 
 
+def _form_name(form: Effect) -> str:
+    """What a family's form is called: its ``form``, else its name."""
+    return getattr(form, "form", None) or form.name
+
+
 def _fit_families(candidates: Sequence[Effect], ctx: tuple[Any, ...], jobs: int | None,
                   progress: Callable[[str], None] | None
                   ) -> tuple[list[CandidateResult], list[Score], list[Effect]]:
@@ -807,7 +812,7 @@ def _fit_families(candidates: Sequence[Effect], ctx: tuple[Any, ...], jobs: int 
     for i, e in enumerate(candidates):
         r, sc, f = best[i]
         if f is not e:
-            r = dataclasses.replace(r, name=e.name, form=getattr(f, "form", None) or f.name)
+            r = dataclasses.replace(r, name=e.name, form=_form_name(f))
         out.append((r, sc, f))
     return [r for r, _, _ in out], [sc for _, sc, _ in out], [f for _, _, f in out]
 
@@ -1157,7 +1162,7 @@ def extended(base: GapModel, candidates: Sequence[Effect], result: CandidateResu
     for name, form in zip(names, forms):
         eff = by[name]
         if form:
-            eff = next(f for f in eff.forms if (getattr(f, "form", None) or f.name) == form)
+            eff = next(f for f in eff.forms if _form_name(f) == form)
         model = eff.extend(model)
     return model
 

@@ -401,8 +401,9 @@ class RigEffect:
 
 def _family(name: str, description: str, *forms: RigEffect) -> RigEffect:
     """A candidate of several physical forms (gap.Effect.forms), its parameters
-    theirs side by side."""
-    return RigEffect(name, description, [q for f in forms for q in f.extra], forms=forms)
+    theirs side by side (one each where forms share one)."""
+    extra = list({q.name: q for f in forms for q in f.extra}.values())
+    return RigEffect(name, description, extra, forms=forms)
 
 
 #: Free play smaller than this is none (a third of the encoders' step): a hub
