@@ -65,7 +65,8 @@ void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
 """ + FRIC_MOD_STRUCT + """int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const double *u,
                              const double *normal, const ss_host_fric_mod *fx, double dt_sample,
                              const uint32_t *reset_k, const double *reset_x, uint32_t n_reset,
-                             double *w, uint8_t *stuck, double *theta, double *twist);
+                             uint32_t sensed, const double *r_scale, double *w,
+                             uint8_t *stuck, double *theta, double *twist);
 """
 
 HOST_HELPER_SRC = """
@@ -93,36 +94,52 @@ void ss_host_record(ss_model *m, uint32_t n_rec, uint32_t every, ss_real *xs,
  * a host-side way to try friction effects the chain does not have (the
  * diagnosis' candidates), at the sample rate. Also returns the last
  * inertia's unwrapped angle and every spring's twist (twist: n x m->n).
+ * r_scale (NULL: none): the armature resistance of each sample as a factor
+ * of the model's (a winding that warms).
  * Resets (multiple shooting): before sample reset_k[i] (ascending) the state
- * takes reset_x[4 i ..]: first and last inertia's speed, the twist between
- * them (the last spring takes up the difference to the others' twists) and the
- * last inertia's unwrapped angle; a NaN keeps that state. */
-static void reset_state(ss_model *m, const double *r)
+ * takes reset_x[4 i ..]: the first and the sensed inertia's speed, the twist
+ * between them (the spring into the sensed inertia takes up the difference to
+ * the others' twists) and the sensed inertia's unwrapped angle; a NaN keeps
+ * that state. The sensed inertia (1..n-1) is where the second encoder sits:
+ * the last, or one before it when the friction acts on a body beyond a
+ * compliance (a brake disc on a compliant hub). The inertias beyond it keep
+ * their speeds relative to it and their springs' twists. */
+static void reset_state(ss_model *m, const double *r, uint32_t s)
 {
     uint32_t j, last = m->n - 1u;
+    double beyond = 0.0;
+    for (j = s + 1u; j <= last; j++)
+        beyond += (double)m->x[SS_X_PHI(m, j)];
     if (r[0] == r[0])
         m->x[SS_X_W(m, 0)] = (ss_real)r[0];
-    if (r[1] == r[1])
-        m->x[SS_X_W(m, last)] = (ss_real)r[1];
-    if (r[2] == r[2] && last >= 1u) {
+    if (r[1] == r[1]) {
+        double dw = r[1] - (double)m->x[SS_X_W(m, s)];
+        for (j = s; j <= last; j++)
+            m->x[SS_X_W(m, j)] += (ss_real)dw;
+    }
+    if (r[2] == r[2]) {
         double rest = 0.0;
-        for (j = 1; j < last; j++)
+        for (j = 1; j < s; j++)
             rest += (double)m->x[SS_X_PHI(m, j)];
-        m->x[SS_X_PHI(m, last)] = (ss_real)(r[2] - rest);
+        m->x[SS_X_PHI(m, s)] = (ss_real)(r[2] - rest);
     }
     if (r[3] == r[3]) {
-        double turns = floor(r[3] / 6.283185307179586);
+        double th = r[3] - beyond;
+        double turns = floor(th / 6.283185307179586);
         m->turns = (int32_t)turns;
-        m->x[SS_X_THETA(m)] = (ss_real)(r[3] - 6.283185307179586 * turns);
+        m->x[SS_X_THETA(m)] = (ss_real)(th - 6.283185307179586 * turns);
     }
 }
 
 int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const double *u,
                              const double *normal, const ss_host_fric_mod *fx, double dt_sample,
                              const uint32_t *reset_k, const double *reset_x, uint32_t n_reset,
-                             double *w, uint8_t *stuck, double *theta, double *twist)
+                             uint32_t sensed, const double *r_scale, double *w,
+                             uint8_t *stuck, double *theta, double *twist)
 {
     uint32_t k, j, last = m->n - 1u, next_reset = 0;
+    int32_t bad = -1;
+    ss_real r0 = m->motor_R;
     double w_mem = fabs((double)m->x[m->n + last]);
     double a_mem = fx->mem_tau > 0.0 ? exp(-dt_sample / fx->mem_tau) : 0.0;
     /* the angle's harmonics only when a factor uses them (a fit evaluates this
@@ -140,7 +157,7 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
         double wl, c = 0.0, c2 = 0.0, s2 = 0.0, c3 = 0.0, s3 = 0.0;
         while (next_reset < n_reset && reset_k[next_reset] <= k) {
             if (reset_k[next_reset] == k)
-                reset_state(m, reset_x + 4u * next_reset);
+                reset_state(m, reset_x + 4u * next_reset, sensed);
             next_reset++;
         }
         wl = (double)m->x[m->n + last];
@@ -177,8 +194,14 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
             nk = 0.0;
         else if (nk > (double)m->normal_max)
             nk = (double)m->normal_max;
-        if (ss_model_set_input(m, (ss_real)u[k], (ss_real)nk, 0) != 0)
-            return (int32_t)k;
+        if (ss_model_set_input(m, (ss_real)u[k], (ss_real)nk, 0) != 0) {
+            bad = (int32_t)k;
+            break;
+        }
+        if (r_scale != 0) {          /* the armature's resistance of this sample */
+            m->motor_R = r0 * (ss_real)r_scale[k];
+            ss_model_force_step(m, m->h);
+        }
         ss_model_run(m, every);
         for (j = 0; j < m->n; j++) {
             w[(size_t)k * m->n + j] = (double)m->x[m->n + j];
@@ -187,7 +210,11 @@ int32_t ss_host_run_modified(ss_model *m, uint32_t n, uint32_t every, const doub
         stuck[k] = m->stuck;
         theta[k] = (double)m->x[2u * m->n + 3u] + 6.283185307179586 * (double)m->turns;
     }
-    return -1;
+    if (r_scale != 0) {
+        m->motor_R = r0;
+        ss_model_force_step(m, m->h);
+    }
+    return bad;
 }
 """
 

@@ -49,10 +49,11 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
+import functools
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence, TypeVar
 
 import numpy as np
 from scipy import optimize
@@ -117,7 +118,10 @@ class GapRun:
     """One recording: uniform samples at ``rate_hz``; ``inputs`` and measured
     ``outputs`` by name (numpy arrays of one length); ``signals``: extra
     measured channels signatures may use (e.g. a rotor angle); ``setpoint``:
-    labels for reports."""
+    labels for reports. ``previous``: the run recorded just before it on the
+    same rig, ``rest_s`` after that one ended (:func:`in_sequence`), so that
+    a model's slow states (a pad's or a winding's temperature, wear) may
+    carry over; None: the run starts afresh."""
 
     name: str
     rate_hz: float
@@ -126,10 +130,24 @@ class GapRun:
     signals: dict[str, np.ndarray] = field(default_factory=dict)
     setpoint: dict[str, float] = field(default_factory=dict)
     noise: dict[str, float] = field(default_factory=dict)   # declared white noise sd per output
+    previous: "GapRun | None" = field(default=None, repr=False, compare=False)
+    rest_s: float = 0.0
 
     @property
     def n(self) -> int:
         return len(next(iter(self.outputs.values())))
+
+
+def in_sequence(runs: Sequence[GapRun], rest_s: float) -> list[GapRun]:
+    """The runs as recorded one after the other on one rig, in the order
+    given, ``rest_s`` seconds apart (each run's ``previous`` the one before)."""
+    if not (math.isfinite(rest_s) and 0.0 <= rest_s <= 1e6):
+        raise ValueError(f"rest between runs = {rest_s!r} s: allowed 0..1e6 s")
+    out: list[GapRun] = []
+    for r in runs:
+        out.append(dataclasses.replace(r, previous=out[-1] if out else None,
+                                       rest_s=float(rest_s) if out else 0.0))
+    return out
 
 
 class GapModel(Protocol):
@@ -157,7 +175,10 @@ class Effect(Protocol):
     are not summed into one over-flexible formula. ``requires``: parameter
     name -> the smallest magnitude at which the effect is what it is named (a
     free play of 0 is no free play, whatever its hub fits): a fit short of it
-    on every one is never named."""
+    on every one is never named. ``starts``: further points (parameter name
+    -> value) the fit starts from besides the parameters' own values, the
+    lowest training cost kept (a slow state's fit has a basin for each sign
+    of its drift, and the cost at the start does not tell which)."""
 
     name: str
     description: str
@@ -207,14 +228,30 @@ def compared_outputs(model: GapModel
 
 def residuals(model: GapModel, values: dict[str, float], runs: Sequence[GapRun],
               scales: dict[str, float]) -> np.ndarray:
-    out = []
+    """The normalised residuals (measured - compared output) / scale of every
+    run and output, the samples missing on either side (NaN) left out."""
+    r, ok = _residual_vector(model, values, runs, scales)
+    return r[ok]
+
+
+def _residual_vector(model: GapModel, values: dict[str, float], runs: Sequence[GapRun],
+                     scales: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The residuals of every sample of every run and output, in one array
+    (a fit evaluates this hundreds of times), a missing one as 0; and where
+    they are not missing."""
     sim_of = compared_outputs(model)
+    out = np.empty(sum(r.n for r in runs) * len(model.outputs))
+    i = 0
     for r in runs:
         sim = sim_of(values, r)
         for o in model.outputs:
-            d = (r.outputs[o] - sim[o]) / scales[o]
-            out.append(d[np.isfinite(d)])
-    return np.concatenate(out)
+            seg = out[i:i + r.n]
+            np.subtract(r.outputs[o], sim[o], out=seg)
+            np.divide(seg, scales[o], out=seg)
+            i += r.n
+    ok = np.isfinite(out)
+    out[~ok] = 0.0
+    return out, ok
 
 
 def fit(model: GapModel, runs: Sequence[GapRun], *, fixed: dict[str, float] | None = None,
@@ -239,14 +276,18 @@ def fit(model: GapModel, runs: Sequence[GapRun], *, fixed: dict[str, float] | No
         v.update({p.name: float(lo_i + zi * s) for p, zi, lo_i, s in zip(free, z, lo, span)})
         return v
 
-    n_res = len(residuals(model, values_of((x0 - lo) / span), runs, scales))
+    # a sample missing at the start (NaN: a speed window's edge, a masked
+    # artefact) counts 0 in every evaluation: the residual keeps its length
+    _, ok0 = _residual_vector(model, values_of((x0 - lo) / span), runs, scales)
+    n_res = int(np.count_nonzero(ok0))
 
     def fun(z: np.ndarray) -> np.ndarray:
         try:
-            r = residuals(model, values_of(z), runs, scales)
+            r, _ = _residual_vector(model, values_of(z), runs, scales)
         except SimulationRefused:
-            return np.full(n_res, 1e3)
-        return r if len(r) == n_res else np.resize(r, n_res)
+            return np.where(ok0, 1e3, 0.0)
+        r[~ok0] = 0.0
+        return r
 
     if free:
         # a start on a bound (an effect's "absent" value) stalls the trust region:
@@ -718,9 +759,11 @@ def _with_effect(effect: Effect, base: GapModel, base_fit: Fit, train: Sequence[
     eff_names = [p.name for p in effect.params()]
     # from the base fit (a pair: from its two singles' fits, the base's and the
     # first's parameters held where the first left them)
-    f = fit(ext, train, bounds=refit_bounds(base, base_fit.values),
-            start={**base_fit.values, **getattr(effect, "start", {})},
-            fixed=getattr(effect, "fixed", None))
+    bounds = refit_bounds(base, base_fit.values)
+    start = {**base_fit.values, **getattr(effect, "start", {})}
+    f = min((fit(ext, train, bounds=bounds, start={**start, **more},
+                 fixed=getattr(effect, "fixed", None))
+             for more in ({}, *getattr(effect, "starts", ()))), key=lambda f: f.cost)
     sc = score(ext, f.values, holdout)
     tr = score(ext, f.values, train)
     g0 = base_score.gap()
@@ -747,9 +790,36 @@ def _absent(effect: Effect, values: dict[str, float]) -> list[str]:
 _WORKER: tuple[Any, ...] = ()
 
 
+def one_blas_thread() -> None:
+    """For a worker of a process pool as large as the cores: its linear algebra
+    on one thread. numpy's BLAS starts a thread per core in every process, and
+    a pool of such processes contends for the cores (the diagnosis bench took
+    119 s so, 86 s with one thread a worker)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _on_one_blas_thread(f: _F) -> _F:
+    """``f`` with its linear algebra on one thread, as in the pools' workers:
+    a fit's result then does not depend on the process it runs in (a BLAS on
+    more threads sums in another order)."""
+    @functools.wraps(f)
+    def wrapped(*args: Any, **kwargs: Any) -> Any:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):
+            return f(*args, **kwargs)
+    return wrapped  # type: ignore[return-value]
+
+
 def _worker_init(*ctx: Any) -> None:
     """A candidate-fitting process: keeps the base fit and the runs it is sent once."""
     global _WORKER
+    one_blas_thread()
     _WORKER = ctx
 
 
@@ -757,6 +827,7 @@ def _worker_fit(effect: Effect) -> tuple[CandidateResult, Score]:
     return _with_effect(effect, *_WORKER)
 
 
+@_on_one_blas_thread
 def _fit_effects(effects: list[Effect], ctx: tuple[Any, ...], jobs: int | None,
                  progress: Callable[[str], None] | None) -> list[tuple[CandidateResult, Score]]:
     """Each effect fitted and scored (``_with_effect`` with ``ctx``), on ``jobs``
@@ -872,19 +943,24 @@ def _cured(base: GapModel, base_adequacy: Adequacy, chosen: CandidateResult,
     return left
 
 
+def fit_cost(model: GapModel, values: dict[str, float], runs: Sequence[GapRun]) -> float:
+    """The fit's cost at ``values``: 0.5 sum of squared normalised residuals."""
+    r = residuals(model, values, runs, _scales(runs, model.outputs))
+    return 0.5 * float(np.sum(r ** 2))
+
+
 def unidentified(model: GapModel, base_fit: Fit, runs: Sequence[GapRun]) -> list[str]:
     """Base parameters the training runs cannot move: a change of UNIDENT_STEP
     of the parameter's range changes the fit's cost by less than UNIDENT_COST
     (relative)."""
-    scales = _scales(runs, model.outputs)
-    c0 = 0.5 * float(np.sum(residuals(model, base_fit.values, runs, scales) ** 2))
+    c0 = fit_cost(model, base_fit.values, runs)
     out = []
     for p in model.params():
         v = dict(base_fit.values)
         step = UNIDENT_STEP * (p.hi - p.lo)
         v[p.name] = v[p.name] + step if v[p.name] + step <= p.hi else v[p.name] - step
         try:
-            c = 0.5 * float(np.sum(residuals(model, v, runs, scales) ** 2))
+            c = fit_cost(model, v, runs)
         except SimulationRefused:
             continue
         if abs(c - c0) < UNIDENT_COST * c0:
@@ -914,6 +990,7 @@ def mask_artefacts(model: GapModel, runs: Sequence[GapRun]) -> tuple[list[GapRun
     return out, lines
 
 
+@_on_one_blas_thread
 def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect], *,
              holdout: Sequence[str] | None = None, try_pairs: bool = True, seed: int = 0,
              jobs: int | None = None,
@@ -938,6 +1015,11 @@ def diagnose(base: GapModel, runs: Sequence[GapRun], candidates: Sequence[Effect
     floor = calibrated_floor(base, base_fit.values, hold, seed=seed)
     names = [r.name for r in hold]
     msgs = []
+    if any(r.previous is not None for r in runs):
+        rests = sorted({r.rest_s for r in runs if r.previous is not None})
+        msgs.append("the runs are one sequence, in the order given ("
+                    + ", ".join(f"{x:g}" for x in rests) + " s apart): slow states carry "
+                    "from run to run")
     if artefacts:
         more = f"; and {len(artefacts) - 5} more" if len(artefacts) > 5 else ""
         msgs.append(f"sensor artefacts masked from the fit ({len(artefacts)}): "

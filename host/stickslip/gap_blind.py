@@ -332,7 +332,7 @@ def run_all(specs: Sequence[Any], jobs: int | None = None, generator: str = GENE
             if progress:
                 progress(out[i])
         return out      # type: ignore[return-value]
-    with cf.ProcessPoolExecutor(jobs) as ex:
+    with cf.ProcessPoolExecutor(jobs, initializer=G.one_blas_thread) as ex:
         futs = {ex.submit(one, s): i for i, s in enumerate(specs)}
         for f in cf.as_completed(futs):
             out[futs[f]] = f.result()

@@ -63,6 +63,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="move the measurements this many samples later against the inputs "
                         "before diagnosing (the correction a 'misaligned' verdict gives; "
                         f"-{SHIFT_MAX}..{SHIFT_MAX}, default 0)")
+    p.add_argument("--sequence", type=float, default=None, metavar="REST_S",
+                   help="the runs were recorded one after the other on the rig, in the order "
+                        "given, REST_S seconds apart: slow states (a pad's or a winding's "
+                        "temperature, wear) carry from run to run (0..1e6; default: each run "
+                        "starts afresh)")
     p.add_argument("--blind", action="store_true", help="run the blind validation instead")
     p.add_argument("--cases", type=int, default=None,
                    help="--blind, virtual rig: effect rounds x 8 + 14 (default: the standard "
@@ -214,6 +219,12 @@ def command(args: argparse.Namespace) -> int:
         _err(f"--shift {args.shift}: allowed -{SHIFT_MAX}..{SHIFT_MAX} samples")
         return EXIT_USAGE
     runs = [G.shifted(r, args.shift) for r in runs]
+    if args.sequence is not None:
+        try:
+            runs = G.in_sequence(runs, args.sequence)
+        except ValueError as e:
+            _err(f"--sequence: {e}")
+            return EXIT_USAGE
     lib = [e for e in GR.library() if e.name not in set(args.exclude)]
     blind = None
     if args.validation is not None:

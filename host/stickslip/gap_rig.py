@@ -15,6 +15,13 @@ linkage against a slew limit, a second-order response, a dead time and a gain.
 The one: friction_hysteresis' damped bristles are sim_c's LuGre law, as the
 plant's are (a damped bristle contact is that law), so the virtual rig's LuGre
 cases are circular; the independent generator's damped pads are not LuGre.
+Near it: motor_electrics' warm winding is the textbook first-order thermal
+state heated by i^2 R, as the independent generator's is (here the current
+is the one the measurements imply, there the simulated one).
+
+Slow states (a pad's heat, its wear, a winding's temperature) are driven by
+the measurements and, when the runs are a sequence (gap.in_sequence), carry
+from each run to the next.
 """
 
 from __future__ import annotations
@@ -155,17 +162,69 @@ PAD_N_REF = 10.0    # N
 
 def pad_factor(run: GapRun, fx: dict[str, float]) -> np.ndarray:
     """Friction factor 1 + pad_gain y of a pad whose state y follows what slides
-    through the contact, y' = (D - y) / pad_tau from pad_start, with the drive
+    through the contact, y' = (D - y) / pad_tau, with the drive
     D = |w_rotor1| / PAD_W_REF (N / PAD_N_REF)^pad_load of the measured speed
     and force: the sliding distance at pad_load 0 (wear, bedding-in), the
     dissipated power at 1 (a pad heating and cooling). A slow state, so the
-    measured slip drives it as well as the model's would, restarts or not."""
+    measured slip drives it as well as the model's would, restarts or not.
+    It starts at pad_start, or, in a sequence of runs, where the previous run
+    left it, relaxed over the rest between them."""
+    return np.maximum(1.0 + fx["pad_gain"] * _pad_state(run, fx), 0.05)
+
+
+def _pad_state(run: GapRun, fx: dict[str, float]) -> np.ndarray:
+    tau = fx.get("pad_tau", 20.0)
+    if run.previous is None:
+        start = fx.get("pad_start", 0.0)
+    else:
+        start = float(_pad_state(run.previous, fx)[-1]) * math.exp(-run.rest_s / tau)
     w = np.abs(np.nan_to_num(run.outputs["w_rotor1"]))
     normal = run.outputs.get("force", run.inputs["force_cmd"])
     n = np.maximum(np.nan_to_num(normal), 0.0)
     drive = w / PAD_W_REF * (n / PAD_N_REF) ** fx.get("pad_load", 1.0)
-    y = _lag(drive, fx.get("pad_tau", 20.0), run.rate_hz, fx.get("pad_start", 0.0))
-    return np.maximum(1.0 + fx["pad_gain"] * y, 0.05)
+    return _lag(drive, tau, run.rate_hz, start)
+
+
+def wear_factor(run: GapRun, fx: dict[str, float]) -> np.ndarray:
+    """Friction factor 1 + wear_gain s / (s + wear_half) of a pad bedding in
+    or wearing with the distance s it has slid (rad of rotor 1, from the
+    measured speed): wear_start before the first run, and in a sequence of
+    runs all that the previous runs slid (wear does not recover at rest)."""
+    s = _slid(run, fx)
+    return np.maximum(1.0 + fx["wear_gain"] * s / (s + fx["wear_half"]), 0.05)
+
+
+def _slid(run: GapRun, fx: dict[str, float]) -> np.ndarray:
+    before = (fx.get("wear_start", 0.0) if run.previous is None
+              else float(_slid(run.previous, fx)[-1]))
+    return before + np.cumsum(np.abs(np.nan_to_num(run.outputs["w_rotor1"]))) / run.rate_hz
+
+
+#: Copper's temperature coefficient of resistance, 1/K.
+ALPHA_CU = 0.0039
+
+
+def winding_factor(run: GapRun, fx: dict[str, float], p: RigParams) -> np.ndarray:
+    """The armature resistance of each sample as a factor of p.motor_R, the
+    resistance cold: 1 + ALPHA_CU T of a winding T kelvin warm, T' = (wind_rise
+    P - T) / wind_tau, heated by P = i^2 R of the current the measured duty
+    and motor speed imply (quasi-static: the armature's L / R is a
+    millisecond). A slow state, driven by the measurements as the pad's is
+    (pad_factor). It starts wind_t0 warm, or, in a sequence of runs, where the
+    previous run left it, cooled over the rest between them."""
+    return 1.0 + ALPHA_CU * _winding_temp(run, fx, p)
+
+
+def _winding_temp(run: GapRun, fx: dict[str, float], p: RigParams) -> np.ndarray:
+    tau = fx["wind_tau"]
+    if run.previous is None:
+        start = fx["wind_t0"]
+    else:
+        start = float(_winding_temp(run.previous, fx, p)[-1]) * math.exp(-run.rest_s / tau)
+    w = np.nan_to_num(run.outputs["w_motor"])
+    r_warm = p.motor_R * (1.0 + ALPHA_CU * start)
+    heat = (p.v_supply * run.inputs["duty"] - p.motor_Ke * w) ** 2 / r_warm
+    return _lag(fx["wind_rise"] * heat, tau, run.rate_hz, start)
 
 
 #: The hub form's contact: damping ratio of the hub on its contact spring, and
@@ -188,6 +247,29 @@ def hub_chain(p: RigParams, share: float, k_contact: float) -> ChainParams:
         c=np.array([0.0, c_contact, c.c[1], c.c[2]]),
         b=np.array([c.b[0], 0.0, c.b[1], c.b[2]]),
         tc=np.array([c.tc[0], 0.0, c.tc[1], c.tc[2]]))
+
+
+def disc_chain(p: RigParams, share: float, k_disc: float, zeta: float) -> ChainParams:
+    """The rig's chain with the brake disc on a compliant hub: rotor 1 split
+    into its hub (the encoder and the bearing) and the disc the pad acts on (a
+    share of J_rotor1), joined by a spring k_disc of damping ratio zeta. The
+    encoder's inertia is the third (Model.run_modified's ``sensed`` = 2)."""
+    c = Model(p).chain
+    j_disc = share * p.J_rotor1
+    j_hub = p.J_rotor1 - j_disc
+    c_disc = 2.0 * zeta * math.sqrt(k_disc * j_hub * j_disc / p.J_rotor1)
+    return dataclasses.replace(
+        c, n=4, J=np.array([c.J[0], c.J[1], j_hub, j_disc]),
+        k=np.array([c.k[0], c.k[1], c.k[2], k_disc]),
+        c=np.array([c.c[0], c.c[1], c.c[2], c_disc]),
+        b=np.array([c.b[0], c.b[1], c.b[2], 0.0]),
+        tc=np.array([c.tc[0], c.tc[1], c.tc[2], 0.0]))
+
+
+def _disc_omega(p: RigParams, share: float, k_disc: float) -> float:
+    """The disc's natural frequency on its hub, rad/s (the two parts free)."""
+    j_disc = share * p.J_rotor1
+    return math.sqrt(k_disc * (1.0 / j_disc + 1.0 / (p.J_rotor1 - j_disc)))
 
 
 @dataclass
@@ -250,7 +332,7 @@ class RigGapModel:
         their declared white noise."""
         sim, meas_force = self._simulate(values, run, None)
         outputs, signals = {}, {}
-        angles = {"theta_motor": sim["theta_motor"], "theta_rotor1": sim["theta"]}
+        angles = {"theta_motor": sim["theta_motor"], "theta_rotor1": sim["theta_rotor1"]}
         speed_of = {"w_motor": "theta_motor", "w_rotor1": "theta_rotor1"}
         model_out = self._measured(sim, meas_force)
         for o in self.outputs:
@@ -281,15 +363,14 @@ class RigGapModel:
     @staticmethod
     def _measured(sim: dict[str, np.ndarray], meas_force: np.ndarray
                   ) -> dict[str, np.ndarray]:
-        w = sim["w"]
-        return {"w_motor": E.window_mean(w[:, 0], WINDOW),
-                "w_rotor1": E.window_mean(w[:, -1], WINDOW), "force": meas_force}
+        return {"w_motor": E.window_mean(sim["w"][:, 0], WINDOW),
+                "w_rotor1": E.window_mean(sim["w_rotor1"], WINDOW), "force": meas_force}
 
     def _simulate(self, values: dict[str, float], run: GapRun,
                   resets: tuple[np.ndarray, np.ndarray] | None
                   ) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """The chain's samples (Model.run_modified's, plus the motor's angle)
-        and the force the sensor reads."""
+        """The chain's samples (Model.run_modified's, plus the motor's and
+        the rotor-1 encoder's angle and speed) and the force the sensor reads."""
         v = dict(values)
         rig_fields = {k: x for k, x in v.items() if not k.startswith("fx.")}
         p = E.with_params(self.rig, rig_fields)
@@ -308,6 +389,7 @@ class RigGapModel:
                                          sigma1=fx.get("contact_damping", 0.0))
         rate = run.rate_hz
         duty = run.inputs["duty"]
+        r_scale = winding_factor(run, fx, p) if "wind_tau" in fx else None
         if "deadband" in fx or "v_loss" in fx:
             mag = np.maximum(np.abs(duty) - fx.get("deadband", 0.0), 0.0)
             mag = mag * (1.0 - fx.get("v_loss", 0.0))
@@ -325,13 +407,20 @@ class RigGapModel:
         normal = np.clip(force, 0.0, p.normal_max)
         if "pad_gain" in fx:     # scales the friction, not the force the sensor reads
             normal = np.minimum(normal * pad_factor(run, fx), p.normal_max)
+        if "wear_gain" in fx:
+            normal = np.minimum(normal * wear_factor(run, fx), p.normal_max)
         h_max = self.h_max
+        sensed = None
         try:
             chain: RigParams | ChainParams = p
             if "hub_share" in fx:
                 chain = hub_chain(p, fx["hub_share"], fx["hub_k"])
                 h_max = min(h_max, HUB_STEP / math.sqrt(fx["hub_k"] / (fx["hub_share"]
                                                                        * p.J_motor)))
+            elif "disc_share" in fx:
+                chain = disc_chain(p, fx["disc_share"], fx["disc_k"], fx["disc_zeta"])
+                h_max = min(h_max, HUB_STEP / _disc_omega(p, fx["disc_share"], fx["disc_k"]))
+                sensed = 2
             every = max(1, math.ceil(1.0 / (rate * h_max) - 1e-9))
             m = Model(chain, SimSettings(h=1.0 / (rate * every)), precision="double")
             if "play" in fx:
@@ -349,12 +438,17 @@ class RigGapModel:
                                      "pos_c2", "pos_s2", "pos_c3", "pos_s3")),
                                  pos_add2=(fx.get("pos_add_c2", 0.0), fx.get("pos_add_s2", 0.0)),
                                  reset_at=None if resets is None else resets[0],
-                                 reset_state=None if resets is None else resets[1])
+                                 reset_state=None if resets is None else resets[1],
+                                 sensed=sensed, r_scale=r_scale)
         except ParameterError as e:
             raise SimulationRefused(str(e)) from None
         # the springs' twists (the first column is not a spring) add up to the
-        # motor's angle ahead of rotor 1's
+        # motor's angle ahead of the friction body's; the encoder's is before
+        # the springs beyond it
+        s = out["w"].shape[1] - 1 if sensed is None else sensed
         out["theta_motor"] = out["theta"] + out["twist"][:, 1:].sum(axis=1)
+        out["theta_rotor1"] = out["theta"] + out["twist"][:, s + 1:].sum(axis=1)
+        out["w_rotor1"] = out["w"][:, s]
         if "pos_add" in fx:      # the run-out's force change is real: the sensor sees it
             th = out["theta"]
             ripple = (fx["pos_add"] * np.cos(th - fx.get("pos_phase", 0.0))
@@ -391,6 +485,8 @@ class RigEffect:
     forms: tuple["RigEffect", ...] = ()
     #: the smallest magnitudes at which it is the effect named (gap.Effect)
     requires: dict[str, float] = field(default_factory=dict)
+    #: further starting points of its fit (gap.Effect)
+    starts: tuple[dict[str, float], ...] = ()
 
     def params(self) -> list[Param]:
         return list(self.extra)
@@ -411,20 +507,38 @@ def _family(name: str, description: str, *forms: RigEffect) -> RigEffect:
 PLAY_MIN = 1e-3     # rad
 
 
+#: The smallest share of rotor 1's inertia that is a brake disc on its hub
+#: (the disc outweighs the hub it sits on): a light body behind a spring at
+#: the pad is the contact's own compliance (friction_hysteresis), not a disc.
+DISC_MIN = 0.4
+#: The stiffest disc hub tried: its mode (64 Hz at a share of 0.4) near the
+#: band the encoders' 10-sample speed window resolves (its first null 100 Hz).
+DISC_K_MAX = 150.0   # N m/rad
+
+
 #: The "parameters" pseudo-candidate's range: within this factor of the nominal.
 REFIT_FACTOR = 1.3
 
 
 def library(rig: RigParams | None = None) -> list[RigEffect]:
-    """The candidate library: 11 effects and the re-fit of the base's fixed
+    """The candidate library: 12 effects and the re-fit of the base's fixed
     parameters that every effect must beat ("parameters", refit_only)."""
     p = rig or RigParams()
     f = p.fric
     return [
-        RigEffect("motor_electrics", "armature resistance and inductance differ (back-EMF "
-                  "and current dynamics)",
-                  [Param("motor_R", p.motor_R, 0.5 * p.motor_R, 2.0 * p.motor_R, "ohm"),
-                   Param("motor_L", p.motor_L, 0.2 * p.motor_L, 5.0 * p.motor_L, "H")]),
+        _family("motor_electrics", "the armature differs: its resistance and inductance "
+                "(back-EMF and current dynamics), or a winding whose resistance follows its "
+                "temperature",
+                RigEffect("motor_electrics", "armature resistance and inductance differ",
+                          [Param("motor_R", p.motor_R, 0.5 * p.motor_R, 2.0 * p.motor_R, "ohm"),
+                           Param("motor_L", p.motor_L, 0.2 * p.motor_L, 5.0 * p.motor_L, "H")],
+                          form="fixed"),
+                RigEffect("motor_electrics", "a warm winding: the armature resistance (cold: "
+                          "motor_R) rises with a temperature heated by the current's i^2 R",
+                          [Param("motor_R", p.motor_R, 0.5 * p.motor_R, 2.0 * p.motor_R, "ohm"),
+                           Param("fx.wind_t0", 20.0, 0.0, 150.0, "K"),
+                           Param("fx.wind_tau", 100.0, 5.0, 2000.0, "s"),
+                           Param("fx.wind_rise", 5.0, 0.0, 100.0, "K/W")], form="warm")),
         RigEffect("deadband_saturation", "H-bridge dead band and supply loss: a duty lost "
                   "per period, a share of the supply lost in the switches, a ceiling of "
                   "the effective duty (a supply that clamps), the source's resistance in "
@@ -471,6 +585,12 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
                            Param("fx.hub_share", 0.02, 0.005, 0.1),
                            Param("fx.hub_k", 200.0, 30.0, 1000.0, "N m/rad")], form="hub",
                           requires={"fx.play": PLAY_MIN})),
+        RigEffect("disc_compliance", "the brake disc on a compliant hub: the pad acts on "
+                  "a share of rotor 1's inertia beyond a spring from the encoder's hub",
+                  [Param("fx.disc_share", 0.6, 0.2, 0.9),
+                   Param("fx.disc_k", 60.0, 5.0, DISC_K_MAX, "N m/rad"),
+                   Param("fx.disc_zeta", 0.1, 0.01, 0.5)],
+                  requires={"fx.disc_share": DISC_MIN}),
         RigEffect("actuator_lag", "the brake servo lags the command and falls short of it: "
                   "a slew-rate limit, a second-order response (or, overdamped, a lag), a "
                   "dead time and a gain, from the state the run starts in",
@@ -490,7 +610,7 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
         _family("friction_drift", "friction drifts: over time (a trend, and a start "
                 "that settles: a pad cooling or warming from where the run began), or with "
                 "what slides through the contact (a pad state driven by the dissipated "
-                "power or the sliding distance: fade, wear)",
+                "power or the sliding distance: fade; the distance slid: wear)",
                 RigEffect("friction_drift", "friction drifts over time: a trend and a start "
                           "that settles",
                           [Param("fx.drift_rate", 0.0, -0.05, 0.05, "1/s"),
@@ -499,9 +619,15 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
                 RigEffect("friction_drift", "a pad state driven by the dissipated power or "
                           "the sliding distance (fade, wear)",
                           [Param("fx.pad_gain", 0.0, -0.8, 0.8),
-                           Param("fx.pad_tau", 20.0, 0.5, 300.0, "s"),
+                           Param("fx.pad_tau", 3.0, 0.5, 300.0, "s"),
                            Param("fx.pad_load", 1.0, 0.0, 1.0),
-                           Param("fx.pad_start", 0.0, 0.0, 2.0)], form="pad")),
+                           Param("fx.pad_start", 0.0, 0.0, 2.0)], form="pad",
+                          starts=({"fx.pad_gain": -0.3, "fx.pad_start": 1.0},)),
+                RigEffect("friction_drift", "a pad bedding in or wearing with the distance "
+                          "it has slid",
+                          [Param("fx.wear_gain", 0.0, -0.8, 0.8),
+                           Param("fx.wear_half", 100.0, 5.0, 5000.0, "rad"),
+                           Param("fx.wear_start", 0.0, 0.0, 5000.0, "rad")], form="wear")),
         RigEffect("bearing_coulomb", "bearing Coulomb losses differ",
                   [Param("tc_motor", p.tc_motor, 0.0, 20.0 * p.tc_motor, "N m"),
                    Param("tc_rotor1", p.tc_rotor1, 0.0, 50.0 * p.tc_rotor1, "N m")]),

@@ -84,12 +84,12 @@ between runs). The true rig is the nominal with the base fit's parameters
 load cell's noise is U(0.12, 0.25) N; everything is drawn from the case's seed
 (a case and its "none" twin of the same seed share rig, set-points and noise).
 
-:func:`cases` lists the 37 specs: 23 "effect" (:data:`FORMS`: two forms of
+:func:`cases` lists the 38 specs: 25 "effect" (:data:`FORMS`: two forms of
 each of the eight effects the blind set covers, three of friction_hysteresis,
-plus one of motor_electrics, each at a clear magnitude, five of them again
-near the visible limit), 3
-"none", 4 "outside" (no candidate covers them: a coupling inertia inside shaft
-2, a compliant disc hub, a gear-mesh ripple, a stiffening shaft), 4 "param" (a
+plus one of motor_electrics and two of disc_compliance, each at a clear
+magnitude, five of them again near the visible limit), 3
+"none", 3 "outside" (no candidate covers them: a coupling inertia inside shaft
+2, a gear-mesh ripple, a stiffening shaft), 4 "param" (a
 shaft stiffness or an inertia the base fit does not re-fit, 5..15 % off) and 3
 "shifted" (no effect, outputs logged 1 or 2 samples late or early);
 ``cases(short=True)`` 10 of them spanning the kinds. direction_friction has no
@@ -253,14 +253,19 @@ FORMS: dict[str, Form] = {f.key: f for f in [
          "(c_w J/K, g_w W/K), the first run starting dtw0 K warm",
          {"dtw0": (30.0, 100.0), "alpha_cu": (0.0039, 0.0039)},
          {"c_w": (5.0, 15.0), "g_w": (0.05, 0.2)}),
+    Form("disc_compliance", "hub", "disc_compliance",
+         "the brake disc on a compliant hub: rotor 1 = hub (share hub_share of J_rotor1, "
+         "the encoder) + disc (the pad) joined by 1 / comp N m/rad, damping ratio zeta_d",
+         {"comp": (0.015, 0.08)}, {"hub_share": (0.2, 0.4), "zeta_d": (0.03, 0.1)}),
+    Form("disc_compliance", "bush", "disc_compliance",
+         "the disc on an elastomer bush: hub and disc joined by a spring that stiffens "
+         "with the twist d, (d / comp) (1 + hard (d / 0.01 rad)^2), better damped",
+         {"comp": (0.03, 0.15)}, {"hub_share": (0.3, 0.5), "zeta_d": (0.08, 0.2),
+                                  "hard": (0.5, 2.0)}),
     # outside the library: no candidate covers these
     Form("outside", "coupling_inertia", None,
          "a coupling inertia j_c inside shaft 2 (at frac of its length; the two parts "
          "in series are shaft 2)", {"j_c": (1e-3, 4e-3)}, {"frac": (0.3, 0.7)}),
-    Form("outside", "compliant_disc", None,
-         "the brake disc on a compliant hub: rotor 1 = hub (share hub_share of J_rotor1, "
-         "the encoder) + disc (the pad) joined by 1 / comp N m/rad",
-         {"comp": (0.015, 0.08)}, {"hub_share": (0.2, 0.4), "zeta_d": (0.03, 0.1)}),
     Form("outside", "gear_ripple", None,
          "gear-mesh ripple: a torque amp sin(z theta_motor + p) on the motor (z lobes per "
          "output revolution; a motor-side cogging reflected through the gearbox is far "
@@ -340,7 +345,7 @@ class Plant:
             struct = "impact"
         elif form == "outside/coupling_inertia" and f["j_c"] > 0:
             struct = "coupling"
-        elif form == "outside/compliant_disc" and f["comp"] > 0:
+        elif form in ("disc_compliance/hub", "disc_compliance/bush") and f["comp"] > 0:
             struct = "disc"
         elif form in ("friction_hysteresis/dahl", "friction_hysteresis/damped_bristles") \
                 and f["comp"] > 0:
@@ -496,6 +501,13 @@ class Plant:
             kd = 1.0 / f["comp"]
             cd = 2.0 * f["zeta_d"] * math.sqrt(kd * Jhub * Jd / J1)
             iJhub, iJd = 1.0 / Jhub, 1.0 / Jd
+            hard_d = f.get("hard", 0.0)
+
+        def disc_spring(d: float) -> float:
+            if hard_d > 0.0:
+                s = d * 100.0
+                return kd * d * (1.0 + hard_d * s * s)
+            return kd * d
         iJm, iJ2, iJ1 = 1.0 / Jm_e, 1.0 / J2_e, 1.0 / J1
 
         # state layout: thm th2 th1 wm w2 w1 i [+ two of an extra body | one friction state]
@@ -591,7 +603,7 @@ class Plant:
                 thd, wd = x[7], x[8]
                 ts1 = k1 * (thm - th2) + c1 * (wm - w2)
                 ts2 = k2 * (th2 - th1) + c2 * (w2 - w1)
-                td = kd * (th1 - thd) + cd * (w1 - wd)
+                td = disc_spring(th1 - thd) + cd * (w1 - wd)
                 out[3] = (tm - ts1 - bm * wm - mloss(wm, ts1)) * iJm
                 out[4] = (ts1 - ts2 - b2 * w2 - loss2(w2)) * iJ2
                 out[5] = (ts2 - td - b1 * w1 - coul(tc1_t, w1)) * iJhub
@@ -631,7 +643,7 @@ class Plant:
         def t_ext(x: list[float]) -> float:
             """Torque on the pad body from everything but the pad and its dry bearing."""
             if struct == "disc":
-                return kd * (x[2] - x[7]) + cd * (x[5] - x[8])
+                return disc_spring(x[2] - x[7]) + cd * (x[5] - x[8])
             if struct == "coupling":
                 return kb * (x[7] - x[2]) + cb * (x[8] - x[5]) - b1 * x[5]
             return spring2(x[1] - x[2]) + c2 * (x[4] - x[5]) - b1 * x[5]
@@ -975,10 +987,11 @@ _EFFECT_CASES: list[tuple[str, float]] = [
     ("position_friction/harmonics", 0.1), ("backlash/hub", 0.1),
     ("friction_hysteresis/dahl", 0.1),
     ("friction_hysteresis/damped_bristles", 0.8),
+    ("disc_compliance/hub", 0.6), ("disc_compliance/bush", 0.6),
 ]
 _OUTSIDE_CASES: list[tuple[str, float]] = [
-    ("outside/coupling_inertia", 0.7), ("outside/compliant_disc", 0.6),
-    ("outside/gear_ripple", 0.7), ("outside/stiffening_shaft", 0.6)]
+    ("outside/coupling_inertia", 0.7), ("outside/gear_ripple", 0.7),
+    ("outside/stiffening_shaft", 0.6)]
 _PARAM_CASES = ("k_shaft1", "k_shaft2", "J_rotor2", "J_motor")
 _SHIFTS = (1, -1, 2)
 _N_NONE = 3
@@ -990,7 +1003,7 @@ SHORT = ("none", "param:k_shaft2", "shifted:1", "outside/gear_ripple",
 
 
 def cases(short: bool = False) -> list[CaseSpec]:
-    """The case specs (37; ``short``: the 10 of SHORT, spanning the kinds)."""
+    """The case specs (38; ``short``: the 10 of SHORT, spanning the kinds)."""
     out: list[CaseSpec] = []
     seed = 1
     for form, level in _EFFECT_CASES:
@@ -1173,12 +1186,14 @@ def write_case(spec: CaseSpec | CaseData, folder: str | Path) -> Path:
 
 def load_case(folder: str | Path) -> list[Any]:
     """The case's runs as :class:`stickslip.gap.GapRun` (run0, run1, ...), read
-    through gap_io's public reader exactly as `stickslip diagnose --csv ... --map`."""
-    from . import gap_io
+    through gap_io's public reader exactly as `stickslip diagnose --csv
+    run0.csv ... --map map.toml --sequence PAUSE_S` (the runs were recorded in
+    order, PAUSE_S apart: what the experimenter knows)."""
+    from . import gap, gap_io
 
     d = Path(folder)
     paths = sorted(d.glob("run*.csv"), key=lambda p: int(p.stem[3:]))
-    return gap_io.read_runs(paths, [d / MAP_NAME])
+    return gap.in_sequence(gap_io.read_runs(paths, [d / MAP_NAME]), PAUSE_S)
 
 
 def load_truth(folder: str | Path) -> dict[str, Any]:

@@ -345,7 +345,9 @@ class Model:
                      mem_tau: float = 0.0, pos_harmonics: tuple[float, float, float, float]
                      = (0.0, 0.0, 0.0, 0.0), pos_add2: tuple[float, float] = (0.0, 0.0),
                      reset_at: np.ndarray | None = None,
-                     reset_state: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                     reset_state: np.ndarray | None = None,
+                     sensed: int | None = None,
+                     r_scale: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """As :meth:`run_inputs`, with each sample's normal force scaled from the
         state at its start (ss_host_run_modified): plus pos_add cos(theta -
         pos_phase) + a2 cos 2 theta + b2 sin 2 theta N (``pos_add2`` = (a2, b2))
@@ -360,10 +362,16 @@ class Model:
         diagnosis' candidates).
 
         Multiple shooting: before sample ``reset_at[i]`` (ascending) the state
-        is restarted from ``reset_state[i]`` = (first inertia's speed, last
-        inertia's speed, twist from the first to the last inertia, last
-        inertia's unwrapped angle), NaN keeping that state; the last spring
-        takes up the twist beyond the other springs'.
+        is restarted from ``reset_state[i]`` = (first inertia's speed, the
+        sensed inertia's speed, twist from the first to the sensed inertia,
+        the sensed inertia's unwrapped angle), NaN keeping that state; the
+        spring into the sensed inertia takes up the twist beyond the other
+        springs'. ``sensed`` (1..n-1, default the last): the inertia the
+        measured state is of; those beyond it keep their speeds relative to it
+        and their twists (a friction body behind a compliance).
+
+        ``r_scale`` (K,): each sample's armature resistance as a factor of the
+        model's motor_R (a winding that warms; None: constant).
 
         Returns w (K, n) rad/s, stuck (K,), theta (K,) rad, twist (K, n) rad."""
         u = np.ascontiguousarray(u, dtype=np.float64)
@@ -372,8 +380,20 @@ class Model:
                                    dtype=np.float64)
         if r_x.shape != (r_at.size, 4) or np.any(np.diff(r_at.astype(np.int64)) <= 0):
             raise ValueError("reset_state must be (len(reset_at), 4), reset_at ascending")
+        sensed = self.n - 1 if sensed is None else sensed
+        if not 1 <= sensed <= self.n - 1:
+            raise ValueError(f"sensed = {sensed}: allowed 1..{self.n - 1} (an inertia after "
+                             "the first)")
         normal = np.ascontiguousarray(np.broadcast_to(normal, u.shape), dtype=np.float64)
         ffi, lib = self._b.ffi, self._b.lib
+        if r_scale is None:
+            r_ptr = ffi.NULL
+        else:
+            r_scale = np.ascontiguousarray(r_scale, dtype=np.float64)
+            if r_scale.shape != u.shape or not np.all(np.isfinite(r_scale)) \
+                    or np.any(r_scale <= 0.0):
+                raise ValueError(f"r_scale must be {u.shape[0]} finite factors > 0")
+            r_ptr = ffi.cast("double *", r_scale.ctypes.data)
         fx = ffi.new("ss_host_fric_mod *", {"pos_amp": pos_amp, "pos_phase": pos_phase,
                                              "pos_add": pos_add, "dir_asym": dir_asym,
                                              "drift_rate": drift_rate, "drift_step": drift_step,
@@ -394,6 +414,7 @@ class Model:
                                        float(sample_dt),
                                        ffi.cast("uint32_t *", r_at.ctypes.data),
                                        ffi.cast("double *", r_x.ctypes.data), int(r_at.size),
+                                       int(sensed), r_ptr,
                                        ffi.cast("double *", w.ctypes.data),
                                        ffi.cast("uint8_t *", stuck.ctypes.data),
                                        ffi.cast("double *", theta.ctypes.data),

@@ -170,6 +170,50 @@ def test_a_damped_bristle_pad_is_named_with_its_bristles() -> None:
     assert d.chosen.effect_values["fx.bristle_damping"] == pytest.approx(0.5, rel=0.3)
 
 
+def _truth_runs(form: str, tmp_path: Path) -> tuple[list[G.GapRun], dict[str, float], int]:
+    """The independent generator's standard case of ``form``, read back through
+    the CSV path as the blind set reads it, with its true effect values."""
+    from stickslip import gap_truth as T
+
+    spec = next(s for s in B.truth_specs() if s.form == form and s.kind == "effect")
+    return T.load_case(T.write_case(spec, tmp_path / "case")), T.effect_values(spec), spec.seed
+
+
+def test_a_brake_disc_on_a_compliant_hub_is_named_and_a_light_one_is_not(tmp_path) -> None:
+    """The independent generator's disc on a compliant hub (the encoder on the
+    hub): disc_compliance names it and finds the disc's share and the hub's
+    stiffness. A LuGre pad with friction_hysteresis withheld: the disc form
+    imitates the contact's compliance with the lightest disc it may (a fifth
+    of rotor 1) and is not named (DISC_MIN); before that rule it was, "partly"."""
+    runs, fx, seed = _truth_runs("disc_compliance/hub", tmp_path)
+    d = G.diagnose(GR.RigGapModel(), runs, GR.library(), seed=seed)
+    assert d.explanation == ["disc_compliance"] and d.chosen.share > 0.7, d.summary()
+    v = d.chosen.effect_values
+    assert v["fx.disc_share"] == pytest.approx(1.0 - fx["hub_share"], abs=0.1)
+    assert v["fx.disc_k"] == pytest.approx(1.0 / fx["comp"], rel=0.3)
+    case = B.make_case(30, "outside", "lugre")
+    assert "friction_hysteresis" not in case.library
+    d = diagnose(case)
+    assert not d.explanation, d.summary()
+    assert any("disc_compliance" in m and "not the effect named" in m for m in d.messages)
+
+
+def test_a_warm_winding_is_named_over_the_runs_in_order(tmp_path) -> None:
+    """The independent generator's winding, 79 K warm at the first run and
+    cooling over the five: a constant armature resistance is a torque scale
+    the re-fit of stiffnesses and inertias matches (as much of the gap: "model
+    inadequate", as when the runs are taken afresh); told that the runs are a
+    sequence, the warm winding form follows its temperature from run to run
+    and is named."""
+    runs, fx, seed = _truth_runs("motor_electrics/winding_heat", tmp_path)
+    assert runs[1].previous is runs[0]
+    d = G.diagnose(GR.RigGapModel(), runs, GR.library(), seed=seed)
+    assert d.explanation == ["motor_electrics"] and d.chosen.form == "warm", d.summary()
+    refit = next(c for c in d.candidates if c.name == "parameters")
+    assert d.chosen.share > refit.share + 0.1
+    assert any("one sequence" in m for m in d.messages)
+
+
 def _thermal_example():
     spec = importlib.util.spec_from_file_location("thermal_gap",
                                                   ROOT / "docs" / "examples" / "thermal_gap.py")

@@ -364,7 +364,9 @@ def test_arguments_that_do_not_go_together(recordings: list[Path], tmp_path: Pat
                         (["--blind", "--export-csv", str(recordings[0])], "no --blind"),
                         (["--csv", "x/a.csv", "y/a.csv", "--map", "m.toml"], "two files named"),
                         (["--csv", "a.csv", "b.csv", "--map", "1.toml", "2.toml", "3.toml"],
-                         "3 maps for 2 CSV files")):
+                         "3 maps for 2 CSV files"),
+                        ([str(recordings[0]), str(recordings[1]), "--sequence", "-1"],
+                         "--sequence: rest between runs = -1.0 s: allowed 0..1e6 s")):
         capsys.readouterr()
         assert cli.main(["diagnose", *argv, "--out", str(tmp_path / "o")]) == 2, argv
         assert words in capsys.readouterr().err, argv

@@ -247,6 +247,9 @@ def test_csv_round_trip_through_gap_io(tmp_path) -> None:
     truth = T.load_truth(tmp_path / spec.name)
     assert truth["spec"]["form"] == spec.form and truth["effect"]["values"] == data.fx
     assert [r.name for r in runs] == ["run0", "run1"]
+    # recorded one after the other, as the experimenter knows
+    assert runs[0].previous is None and runs[1].previous is runs[0]
+    assert runs[1].rest_s == T.PAUSE_S == truth["pause_between_runs_s"]
     step = 2 * math.pi / T.CPR
     for r, d in zip(runs, data.runs):
         assert r.rate_hz == pytest.approx(T.RATE, rel=1e-12)

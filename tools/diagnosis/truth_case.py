@@ -6,10 +6,12 @@ The per-case figures of docs/diagnosis.md ("What is still missed") come from
 it. About 30-60 s a case.
 
     .venv/bin/python tools/diagnosis/truth_case.py FORM [--nth K] [--draw D] [--forms FAMILY]
+        [--afresh]
 
 FORM: a case's form (e.g. backlash/hub) or kind (none, shifted); --nth: the
 K-th case of it (0 first); --draw: the generator's draw (gap_blind.truth_specs);
---forms: rank that family's forms as candidates of their own.
+--forms: rank that family's forms as candidates of their own; --afresh: the
+runs as if each started afresh (not told that they were recorded in order).
 """
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--draw", type=int, default=0)
     ap.add_argument("--forms", metavar="FAMILY")
     ap.add_argument("--top", type=int, default=5)
+    ap.add_argument("--afresh", action="store_true")
     a = ap.parse_args(argv)
     hits = [s for s in B.truth_specs(draw=a.draw) if a.form in (s.form, s.kind)]
     if a.nth >= len(hits):
@@ -45,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
             lib.append(e)
     with tempfile.TemporaryDirectory() as tmp:
         runs = T.load_case(T.write_case(spec, tmp))
+    if a.afresh:
+        runs = [dataclasses.replace(r, previous=None, rest_s=0.0) for r in runs]
     d = G.diagnose(GR.RigGapModel(), runs, lib, seed=spec.seed, jobs=1)
     print(f"{spec.name} (seed {spec.seed}): {d.summary()}")
     for c in d.candidates[:a.top]:
