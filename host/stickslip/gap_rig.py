@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -173,16 +173,23 @@ def pad_factor(run: GapRun, fx: dict[str, float]) -> np.ndarray:
 
 
 def _pad_state(run: GapRun, fx: dict[str, float]) -> np.ndarray:
-    tau = fx.get("pad_tau", 20.0)
-    if run.previous is None:
-        start = fx.get("pad_start", 0.0)
-    else:
-        start = float(_pad_state(run.previous, fx)[-1]) * math.exp(-run.rest_s / tau)
-    w = np.abs(np.nan_to_num(run.outputs["w_rotor1"]))
-    normal = run.outputs.get("force", run.inputs["force_cmd"])
-    n = np.maximum(np.nan_to_num(normal), 0.0)
-    drive = w / PAD_W_REF * (n / PAD_N_REF) ** fx.get("pad_load", 1.0)
-    return _lag(drive, tau, run.rate_hz, start)
+    def drive(r: GapRun, start: float) -> np.ndarray:
+        w = np.abs(np.nan_to_num(r.outputs["w_rotor1"]))
+        n = np.maximum(np.nan_to_num(r.outputs.get("force", r.inputs["force_cmd"])), 0.0)
+        return w / PAD_W_REF * (n / PAD_N_REF) ** fx.get("pad_load", 1.0)
+
+    return _carried_lag(run, fx.get("pad_tau", 20.0), fx.get("pad_start", 0.0), drive)
+
+
+def _carried_lag(run: GapRun, tau: float, start0: float,
+                 drive: Callable[[GapRun, float], np.ndarray]) -> np.ndarray:
+    """A slow state y' = (D - y) / tau over the run, D = drive(run, start),
+    from start0, or, in a sequence of runs, from where the previous run left
+    it, relaxed over the rest between them."""
+    start = (start0 if run.previous is None else
+             float(_carried_lag(run.previous, tau, start0, drive)[-1])
+             * math.exp(-run.rest_s / tau))
+    return _lag(drive(run, start), tau, run.rate_hz, start)
 
 
 def wear_factor(run: GapRun, fx: dict[str, float]) -> np.ndarray:
@@ -216,15 +223,12 @@ def winding_factor(run: GapRun, fx: dict[str, float], p: RigParams) -> np.ndarra
 
 
 def _winding_temp(run: GapRun, fx: dict[str, float], p: RigParams) -> np.ndarray:
-    tau = fx["wind_tau"]
-    if run.previous is None:
-        start = fx["wind_t0"]
-    else:
-        start = float(_winding_temp(run.previous, fx, p)[-1]) * math.exp(-run.rest_s / tau)
-    w = np.nan_to_num(run.outputs["w_motor"])
-    r_warm = p.motor_R * (1.0 + ALPHA_CU * start)
-    heat = (p.v_supply * run.inputs["duty"] - p.motor_Ke * w) ** 2 / r_warm
-    return _lag(fx["wind_rise"] * heat, tau, run.rate_hz, start)
+    def drive(r: GapRun, start: float) -> np.ndarray:
+        w = np.nan_to_num(r.outputs["w_motor"])
+        r_warm = p.motor_R * (1.0 + ALPHA_CU * start)
+        return fx["wind_rise"] * (p.v_supply * r.inputs["duty"] - p.motor_Ke * w) ** 2 / r_warm
+
+    return _carried_lag(run, fx["wind_tau"], fx["wind_t0"], drive)
 
 
 #: The hub form's contact: damping ratio of the hub on its contact spring, and
@@ -525,17 +529,18 @@ def library(rig: RigParams | None = None) -> list[RigEffect]:
     parameters that every effect must beat ("parameters", refit_only)."""
     p = rig or RigParams()
     f = p.fric
+    motor_r = Param("motor_R", p.motor_R, 0.5 * p.motor_R, 2.0 * p.motor_R, "ohm")
     return [
         _family("motor_electrics", "the armature differs: its resistance and inductance "
                 "(back-EMF and current dynamics), or a winding whose resistance follows its "
                 "temperature",
                 RigEffect("motor_electrics", "armature resistance and inductance differ",
-                          [Param("motor_R", p.motor_R, 0.5 * p.motor_R, 2.0 * p.motor_R, "ohm"),
+                          [motor_r,
                            Param("motor_L", p.motor_L, 0.2 * p.motor_L, 5.0 * p.motor_L, "H")],
                           form="fixed"),
                 RigEffect("motor_electrics", "a warm winding: the armature resistance (cold: "
                           "motor_R) rises with a temperature heated by the current's i^2 R",
-                          [Param("motor_R", p.motor_R, 0.5 * p.motor_R, 2.0 * p.motor_R, "ohm"),
+                          [motor_r,
                            Param("fx.wind_t0", 20.0, 0.0, 150.0, "K"),
                            Param("fx.wind_tau", 100.0, 5.0, 2000.0, "s"),
                            Param("fx.wind_rise", 5.0, 0.0, 100.0, "K/W")], form="warm")),
